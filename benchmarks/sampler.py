@@ -32,9 +32,9 @@ import warnings
 import numpy as np
 
 from fneopt.model import build_model
+from fneopt.polytope import reduce
 from fneopt.sampling.diagnostics import MixingWarning, ess_bulk
 from fneopt.sampling.kernels import warm_up
-from fneopt.sampling.polytope import reduce
 from fneopt.sampling.sampler import sample
 from fneopt.scenes import triangular
 from fneopt.scenes.jammed import jammed

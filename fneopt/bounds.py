@@ -301,7 +301,7 @@ def _fallback_session(model: ForceModel, failed: str, options: SolverOptions | N
     Threads share it under a lock.
     """
     if not cache:
-        from fneopt.sampling.polytope import fallback_backend
+        from fneopt.polytope import fallback_backend
 
         name, fallback_options = fallback_backend(model, failed)
         session = get_backend(name).open(model, fallback_options if fallback_options is not None else options)

@@ -1,7 +1,7 @@
 """The Chebyshev centre of a force polytope within its affine hull (design.md section 2).
 
 The largest Euclidean ball, of dimension ``N_w`` minus the implicit equalities, that fits inside
-the feasible set. With ``x = x0 + B w`` (:mod:`fneopt.sampling.polytope`, ``B`` orthonormal), a
+the feasible set. With ``x = x0 + B w`` (:mod:`fneopt.polytope`, ``B`` orthonormal), a
 linear row ``g^T x <= h`` keeps the ball ``{x + B u : ||u|| <= r}`` inside iff
 
     g^T x + r ||B^T g|| <= h,
@@ -35,7 +35,7 @@ import scipy.sparse as sp
 
 from fneopt.errors import ModelError
 from fneopt.model import ForceModel, Residuals
-from fneopt.sampling.polytope import ReducedPolytope, Target, reduce, solve_with_fallback, zero_force_contacts
+from fneopt.polytope import ReducedPolytope, Target, reduce, solve_with_fallback, zero_force_contacts
 from fneopt.solve import ConicProblem, SolverOptions, Status
 
 
@@ -131,7 +131,7 @@ def chebyshev_center(target: Target, *, solver: str = "auto", options: SolverOpt
     options
         Solver options.
     reduced
-        A :func:`~fneopt.sampling.polytope.reduce` of the same target, to skip recomputing it.
+        A :func:`fneopt.polytope.reduce` of the same target, to skip recomputing it.
 
     Raises
     ------

@@ -1,5 +1,9 @@
 """Certified bounds from approximate solver output: a dual certificate above, a repaired point below.
 
+The dual certificate (upper bound, variable box, trace shift) is :mod:`fneopt.solve.certificates`
+(solve layer, re-exported here); this module adds the feasible point (interior point, projection,
+repair) and the reusable :class:`Certifier`, which need a centre.
+
 For ``max c^T x`` over the force polytope of a :class:`~fneopt.model.ForceModel` (scaled variables
 ``x = f / force_scale``):
 
@@ -48,264 +52,30 @@ import scipy.sparse.linalg as spla
 from fneopt.errors import ModelError
 from fneopt.model import ForceModel, Residuals
 
-EPS = float(np.finfo(float).eps)
-#: safety factor on the floating-point error estimate of reduced costs (open boundaries only)
-ROUNDING_FACTOR = 64.0
+# the weak-duality maths lives in the solve layer; re-exported here (``from fneopt.certificates import upper_bound``)
+from fneopt.solve.certificates import (
+    EPS,
+    ROUNDING_FACTOR,
+    VariableBox,
+    _as_rows,
+    dual_infeasibility,
+    pyramid_vertices,
+    section_radius,
+    section_support,
+    upper_bound,
+    variable_box,
+)
+
 #: relative regularisation of the normal equations A A^T (the projection is refined to rounding)
 REGULARISATION = 1e-13
 #: interior slack (scaled force units) below which a row counts as an implicit equality
 IMPLICIT_SLACK = 1e-9
 
-
-# ====================================================================== the box
-
-
-@dataclass(frozen=True, eq=False)
-class VariableBox:
-    """Bounds on every scaled variable implied by the model itself.
-
-    Attributes
-    ----------
-    fn_max
-        ``U_c``: upper bound of each contact's scaled normal force (inf where none is known).
-    lower, upper
-        Per variable: ``fn`` in ``[0, U_c]``; each tangential component in ``[-rho U_c, rho U_c]``
-        with ``rho`` the outer radius of the Coulomb section (scaled force units).
-    trace_weights
-        Weights of the equality rows whose sum is the stress-trace row (None without one).
-    trace_row, trace_rhs
-        That row's coefficients (dense, per variable) and right-hand side ``W`` (scaled).
-    effective
-        ``a~_c = a_n - h(-a_t)``: the guaranteed weight of ``fn_c`` in the trace row.
-    source
-        How the box was found, or why there is none.
-    """
-
-    fn_max: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    trace_weights: np.ndarray | None
-    trace_row: np.ndarray | None
-    trace_rhs: float
-    effective: np.ndarray | None
-    source: str
-
-    @property
-    def finite(self) -> bool:
-        """True when every normal force has a finite bound."""
-        return bool(np.all(np.isfinite(self.fn_max)))
-
-
-def section_support(model: ForceModel, w: np.ndarray) -> np.ndarray:
-    """Support function ``h(w) = max over the Coulomb section of w . s`` (s = ft / fn).
-
-    Parameters
-    ----------
-    model
-        The force model (its friction, dimension and cone approximation).
-    w
-        Tangential vectors, shape (..., n_t, M) (component, contact); ``n_t`` = 0 frictionless.
-
-    Returns
-    -------
-    ndarray, shape (..., M)
-        2D: ``mu |w|``; 3D exact cone: ``mu ||w||``; 3D pyramid: the largest ``w . v`` over its
-        vertices ``v`` (dimensionless, per unit normal force).
-    """
-    w = np.asarray(w, dtype=float)
-    if model.n_tangential == 0:
-        return np.zeros(w.shape[:-2] + w.shape[-1:])
-    if model.n_tangential == 1:
-        return model.mu * np.abs(w[..., 0, :])
-    if model.cone.kind == "exact":
-        return model.mu * np.hypot(w[..., 0, :], w[..., 1, :])
-    vx, vy = pyramid_vertices(model)
-    return np.max(w[..., 0, :, None] * vx + w[..., 1, :, None] * vy, axis=-1)
-
-
-def pyramid_vertices(model: ForceModel) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (x, y components, each shape (k,)) of the pyramid section ``ft / fn`` (3D pyramids).
-
-    The facets ``cos(theta_q) ft1 + sin(theta_q) ft2 <= reach fn`` (``theta_q = 2 pi q / k``,
-    ``reach = mu cos(pi/k)`` inscribed, ``mu`` circumscribed) meet at the angles
-    ``theta_q + pi/k``, at radius ``reach / cos(pi/k)``.
-    """
-    k = model.cone.facets
-    reach = model.mu * (np.cos(np.pi / k) if model.cone.kind == "inscribed" else 1.0)
-    radius = reach / np.cos(np.pi / k)
-    phi = 2 * np.pi * np.arange(k) / k + np.pi / k
-    return radius * np.cos(phi), radius * np.sin(phi)
-
-
-def section_radius(model: ForceModel) -> float:
-    """Largest ``||ft|| / fn`` the model allows (0 frictionless)."""
-    if model.n_tangential == 0:
-        return 0.0
-    if model.n_tangential == 2 and model.cone.kind != "exact":
-        vx, vy = pyramid_vertices(model)
-        return float(np.max(np.hypot(vx, vy)))
-    return float(model.mu)
-
-
-def variable_box(model: ForceModel) -> VariableBox:
-    """Finite bounds on every scaled variable, from the stress-trace row of a periodic cell.
-
-    With imposed stress the diagonal stress rows sum to ``sum_c (a_n,c fn_c + a_t,c . ft_c) = W``
-    (``a_n = r_c . n_c / length_scale``, ``W = V tr(sigma) / (force_scale length_scale)``). Since
-    ``a_t . ft >= -h(-a_t) fn``, every term is at least ``a~_c fn_c >= 0`` when ``a~_c > 0``, hence
-    ``0 <= fn_c <= W / a~_c``. Contacts with ``a~_c <= 0`` (normals far from their branch
-    vectors), and every contact of an open network loaded through grain loads, get no finite
-    bound: the box says so (``inf``) rather than guess.
-    """
-    m, n = model.n_contacts, model.n_vars
-    rho = section_radius(model)
-    diag = [k for k, lab in enumerate(model.eq_labels) if _is_diagonal_stress(lab)]
-    inf = np.full(m, np.inf)
-    if model.stress is None or not diag:
-        why = ("none: open boundaries, loaded through grain loads; no equality row bounds the forces"
-               if model.stress is None else "none: no diagonal stress row survived")
-        return _box(model, inf, rho, None, None, 0.0, None, why)
-    weights = np.zeros(model.A_eq.shape[0])
-    weights[diag] = 1.0
-    row = np.asarray(model.A_eq.T @ weights).ravel()
-    rhs = float(weights @ model.b_eq)
-    a_n = row[:m]
-    a_t = row[m:].reshape(model.n_tangential, m) if model.n_tangential else np.zeros((0, m))
-    eff = a_n - section_support(model, -a_t)
-    fn_max = np.where(eff > 0, max(rhs, 0.0) / np.where(eff > 0, eff, 1.0), np.inf)
-    bad = int(np.sum(~np.isfinite(fn_max)))
-    why = "stress trace row" + (f" ({bad} contacts without a finite bound: a~_c <= 0)" if bad else "")
-    if n != row.size:  # pragma: no cover - layout guard
-        raise ModelError("trace row does not match the variable layout")
-    return _box(model, fn_max, rho, weights, row, rhs, eff, why)
-
-
-def _is_diagonal_stress(label: str) -> bool:
-    parts = label.split()
-    return len(parts) == 2 and parts[0] == "stress" and len(parts[1]) == 2 and parts[1][0] == parts[1][1]
-
-
-def _box(model, fn_max, rho, weights, row, rhs, eff, source) -> VariableBox:
-    reach = np.where(np.isfinite(fn_max), rho * np.where(np.isfinite(fn_max), fn_max, 0.0), np.inf if rho > 0 else 0.0)
-    lower = np.concatenate([np.zeros(model.n_contacts)] + [-reach] * model.n_tangential)
-    upper = np.concatenate([fn_max] + [reach] * model.n_tangential)
-    return VariableBox(fn_max, lower, upper, weights, row, rhs, eff, source)
-
-
-# ====================================================================== the dual bound
-
-
-def _as_rows(a, n: int | None = None) -> tuple[np.ndarray, bool]:
-    """Objectives / multipliers as a dense 2D array (k, n) and whether the input was a single vector."""
-    if a is None:
-        return None, False  # type: ignore[return-value]
-    if sp.issparse(a):
-        return np.asarray(a.toarray(), dtype=float), False
-    arr = np.asarray(a, dtype=float)
-    if arr.ndim == 1:
-        return arr[None, :], True
-    return arr, False
-
-
-def upper_bound(model: ForceModel, c, y, z=None, box: VariableBox | None = None) -> np.ndarray | float:
-    """A valid upper bound of ``max c^T x`` over the feasible set, from any multipliers ``y``, ``z``.
-
-    Parameters
-    ----------
-    model
-        The force model (scaled variables).
-    c
-        Objective(s): shape (n_vars,), or (k, n_vars) dense or sparse for k objectives.
-    y
-        Equality multipliers, (n_eq,) or (k, n_eq); any values are valid.
-    z
-        Multipliers of ``G x <= h``, (n_ineq,) or (k, n_ineq), or None. Negative entries are
-        clipped to 0 first (only ``z >= 0`` gives a valid bound).
-    box
-        From :func:`variable_box` (computed when None).
-
-    Returns
-    -------
-    float or ndarray (k,)
-        The bound, in the units of ``c^T x`` (scaled: multiply by ``force_scale`` for forces when
-        ``c`` picks one component). ``inf`` when a per-contact term is unbounded (no finite box
-        and a reduced cost of the wrong sign beyond rounding).
-    """
-    box = box or variable_box(model)
-    C, single = _as_rows(c)
-    Y, _ = _as_rows(y)
-    if Y.shape[0] == 1 and C.shape[0] > 1:
-        Y = np.broadcast_to(Y, (C.shape[0], Y.shape[1]))
-    Z = None
-    if z is not None and model.G.shape[0]:
-        Z, _ = _as_rows(z)
-        Z = np.maximum(Z, 0.0)
-        if Z.shape[0] == 1 and C.shape[0] > 1:
-            Z = np.broadcast_to(Z, (C.shape[0], Z.shape[1]))
-    base = _bound_rows(model, C, Y, None, box)
-    if Z is not None:
-        base = np.minimum(base, _bound_rows(model, C, Y, Z, box))
-    return float(base[0]) if single else base
-
-
-def dual_infeasibility(model: ForceModel, c, y, z=None) -> float:
-    """Largest wrong-sign reduced cost of multipliers ``y``, ``z`` for ``max c^T x`` (scaled units).
-
-    Per contact, ``max(0, -r_n + h(-r_t))`` with ``r = A^T y + G^T z - c`` (``z`` clipped to >= 0):
-    0 for exact dual feasibility. A simplex answer is optimal by its solver's own standard when this
-    is within the solver's dual feasibility tolerance; the certified bound (:func:`upper_bound`)
-    pays ``U_c`` times it per contact, which grows with the size of the network.
-    """
-    C, _ = _as_rows(c)
-    Y, _ = _as_rows(y)
-    R = np.asarray(model.A_eq.T @ Y.T).T - C
-    if z is not None and model.G.shape[0]:
-        Z, _ = _as_rows(z)
-        R = R + np.asarray(model.G.T @ np.maximum(Z, 0.0).T).T
-    viol, _ = _violation(model, R, np.abs(R))
-    return float(np.max(viol, initial=0.0))
-
-
-def _bound_rows(model: ForceModel, C: np.ndarray, Y: np.ndarray, Z: np.ndarray | None, box: VariableBox) -> np.ndarray:
-    At = model.A_eq.T.tocsr()
-    R = np.asarray(At @ Y.T).T - C
-    mag = np.asarray(abs(At) @ np.abs(Y).T).T + np.abs(C)
-    value = Y @ model.b_eq
-    if Z is not None:
-        Gt = model.G.T.tocsr()
-        R = R + np.asarray(Gt @ Z.T).T
-        mag = mag + np.asarray(abs(Gt) @ Z.T).T
-        value = value + Z @ model.h
-    corr = _contact_terms(model, R, mag, box)
-    if box.trace_row is not None and box.finite:
-        # shift y along the trace row until no contact's reduced cost is of the wrong sign
-        viol, _ = _violation(model, R, mag)
-        t = np.maximum(np.max(viol / box.effective, axis=1), 0.0)
-        if np.any(t > 0):
-            R2 = R + t[:, None] * box.trace_row[None, :]
-            mag2 = mag + t[:, None] * np.abs(box.trace_row)[None, :]
-            shifted = _contact_terms(model, R2, mag2, box) + t * box.trace_rhs
-            corr = np.minimum(corr, shifted)
-    return value + corr
-
-
-def _violation(model: ForceModel, R: np.ndarray, mag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per objective and contact: ``-r_n + h(-r_t)`` and an estimate of its floating-point error."""
-    m, n_t = model.n_contacts, model.n_tangential
-    r_n = R[:, :m]
-    r_t = R[:, m:].reshape(R.shape[0], n_t, m)
-    viol = -r_n + section_support(model, -r_t)
-    err = mag[:, :m] + section_radius(model) * mag[:, m:].reshape(R.shape[0], n_t, m).sum(axis=1)
-    return viol, ROUNDING_FACTOR * EPS * err
-
-
-def _contact_terms(model: ForceModel, R: np.ndarray, mag: np.ndarray, box: VariableBox) -> np.ndarray:
-    """sum over contacts of max over K_c of ``-r_c . x_c`` = ``U_c max(0, violation)``."""
-    viol, err = _violation(model, R, mag)
-    U = box.fn_max[None, :]
-    finite = np.isfinite(U)
-    terms = np.where(finite, np.where(finite, U, 0.0) * np.maximum(viol, 0.0), np.where(viol > err, np.inf, 0.0))
-    return terms.sum(axis=1)
+__all__ = [
+    "EPS", "IMPLICIT_SLACK", "REGULARISATION", "ROUNDING_FACTOR", "Certifier", "InteriorPoint", "Projector",
+    "Repaired", "VariableBox", "dual_infeasibility", "interior_point", "pyramid_vertices", "refine_dual", "repair",
+    "section_radius", "section_support", "upper_bound", "variable_box",
+]
 
 
 # ====================================================================== the feasible point
@@ -389,7 +159,7 @@ def interior_point(model: ForceModel, *, method: str = "auto", solver: str = "au
     method
         ``chebyshev`` (the Chebyshev centre, :mod:`fneopt.center`: deepest, needs a dense hull
         basis), ``relative-interior`` (the point of the implicit-equality search,
-        :mod:`fneopt.sampling.polytope`: one optimisation, sparse) or ``auto`` (Chebyshev up to the
+        :mod:`fneopt.polytope`: one optimisation, sparse) or ``auto`` (Chebyshev up to the
         dense limit).
     solver
         Backend for the underlying optimisation.
@@ -401,7 +171,7 @@ def interior_point(model: ForceModel, *, method: str = "auto", solver: str = "au
     InfeasibleError
         The polytope is empty.
     """
-    from fneopt.sampling.polytope import DENSE_HULL_LIMIT, find_implicit_equalities, linear_form
+    from fneopt.polytope import DENSE_HULL_LIMIT, find_implicit_equalities, linear_form
 
     if method == "auto":
         method = "chebyshev" if model.n_vars <= DENSE_HULL_LIMIT else "relative-interior"

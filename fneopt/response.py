@@ -40,8 +40,8 @@ import scipy.sparse as sp
 from fneopt.errors import ModelError, VerificationError
 from fneopt.model import ForceModel, build_model
 from fneopt.network import Network
+from fneopt.polytope import reduce
 from fneopt.sampling.diagnostics import MixingWarning, ess_mean
-from fneopt.sampling.polytope import reduce
 from fneopt.scenes.response import response_lattice
 from fneopt.solve import SolverOptions, VerifyTolerance, get_backend, minimize
 

@@ -21,7 +21,7 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from fneopt.model import ForceModel
-from fneopt.sampling.polytope import find_implicit_equalities, linear_form, zero_force_contacts
+from fneopt.polytope import find_implicit_equalities, linear_form, zero_force_contacts
 
 #: largest rows x columns for the dense rank-revealing QR (about 400 MB of float64)
 DENSE_RANK_LIMIT = 5e7
@@ -89,7 +89,7 @@ def implicit_zero_contacts(model: ForceModel) -> tuple[int, ...]:
     """Input ids of contacts whose normal force vanishes in every balanced network.
 
     One optimisation finds every implicit equality of the model
-    (:func:`fneopt.sampling.polytope.find_implicit_equalities`); the contacts are those whose
+    (:func:`fneopt.polytope.find_implicit_equalities`); the contacts are those whose
     ``fn >= 0`` row or Coulomb-cone apex is one.
     """
     if model.n_contacts == 0:

@@ -12,7 +12,7 @@ from fneopt.center import chebyshev_center
 from fneopt.cli import main
 from fneopt.errors import InfeasibleError, ModelError
 from fneopt.model import build_model
-from fneopt.sampling.polytope import find_implicit_equalities, linear_form, reduce
+from fneopt.polytope import find_implicit_equalities, linear_form, reduce
 from fneopt.scenes import fcc, groove, triangular
 from fneopt.solve import ConicProblem
 

@@ -169,8 +169,8 @@ def test_implicit_zero_contacts_agree_with_force_space():
 # ---------------------------------------------------------------------------- compiled kernel
 @pytest.mark.parametrize("case", ["lp", "cones"])
 def test_compiled_and_numpy_engines_walk_the_same_chain(case):
+    from fneopt.polytope import reduce
     from fneopt.sampling.hit_and_run import HitAndRun
-    from fneopt.sampling.polytope import reduce
     from fneopt.sampling.rounding import dikin_rounding
 
     model = build_model(triangular(4), mu=0.4) if case == "lp" else build_model(fcc(2), mu=0.3)
@@ -221,7 +221,7 @@ def test_rank_scores_match_scipy(S, rng):
 # ---------------------------------------------------------------------------- solver fallback
 def _fail_first_solve(monkeypatch, status: str) -> list[str]:
     """Make the first verified solve of the hull reduction fail with ``status``; returns the backends called."""
-    import fneopt.sampling.polytope as polytope
+    import fneopt.polytope as polytope
 
     real = polytope.minimize
     calls: list[str] = []
@@ -238,7 +238,7 @@ def _fail_first_solve(monkeypatch, status: str) -> list[str]:
 
 @pytest.mark.parametrize("mu, first, second", [(None, "clarabel", "highs"), (0.3, "clarabel", "clarabel")])
 def test_hull_reduction_re_solves_an_inaccurate_stop(monkeypatch, mu, first, second):
-    from fneopt.sampling.polytope import reduce
+    from fneopt.polytope import reduce
 
     # LPs are re-solved by HiGHS, cones by a fresh, looser Clarabel
     model = build_model(fcc(2), mu=mu) if mu else build_model(triangular(4))
@@ -251,7 +251,7 @@ def test_hull_reduction_re_solves_an_inaccurate_stop(monkeypatch, mu, first, sec
 
 
 def test_chebyshev_centre_re_solves_an_inaccurate_stop_with_highs(monkeypatch):
-    from fneopt.sampling.polytope import reduce
+    from fneopt.polytope import reduce
 
     model = build_model(triangular(4))
     poly = reduce(model)
@@ -262,7 +262,7 @@ def test_chebyshev_centre_re_solves_an_inaccurate_stop_with_highs(monkeypatch):
 
 
 def test_other_solver_failures_are_not_retried(monkeypatch):
-    from fneopt.sampling.polytope import reduce
+    from fneopt.polytope import reduce
 
     calls = _fail_first_solve(monkeypatch, Status.NUMERICAL_ERROR.value)
     with pytest.raises(SolverError, match="forced by the test"):
@@ -433,7 +433,7 @@ def test_cli_sample_writes_npz(tmp_path, capsys):
 # ---------------------------------------------------------------------------- references (hopsy)
 def test_jammed_packing_moments_agree_with_hopsy():
     hopsy = pytest.importorskip("hopsy")
-    from fneopt.sampling.polytope import reduce
+    from fneopt.polytope import reduce
     from fneopt.scenes.jammed import jammed
 
     model = build_model(jammed(40, 2, pressure=1e-2, seed=1))

@@ -1,9 +1,9 @@
 """Uniform (flat-measure) sampling of force polytopes, its diagnostics and statistics.
 
-Modules (import from them directly; this package imports nothing, so that
-:mod:`fneopt.center` can use :mod:`~fneopt.sampling.polytope` without a cycle):
+Modules (import from them directly; this package imports nothing). The reduced polytope the
+sampler walks in (linear form, implicit equalities, reduction to the affine hull) is its own layer,
+:mod:`fneopt.polytope`, below the sampler and the analyses; ``fneopt.sampling.polytope`` re-exports it.
 
-- :mod:`~fneopt.sampling.polytope`: linear form, implicit equalities, reduction to the affine hull;
 - :mod:`~fneopt.sampling.hit_and_run`: the batched hit-and-run walk (coordinate / random directions);
 - :mod:`~fneopt.sampling.kernels`: compiled (numba) coordinate steps and rank scores for the diagnostics;
 - :mod:`~fneopt.sampling.rounding`: Dikin-ellipsoid and pilot-covariance rounding;

@@ -1,6 +1,6 @@
 """Export a force polytope in reduced inequality form for other samplers (hopsy, PolyRound, any LP tool).
 
-The set is written in hull coordinates ``w`` (:mod:`~fneopt.sampling.polytope`): ``A w <= b`` with
+The set is written in hull coordinates ``w`` (:mod:`fneopt.polytope`): ``A w <= b`` with
 ``A = G`` (dense) and ``b = h``; full-space scaled variables are ``x = shift + basis @ w`` and forces
 ``f = force_scale * x``. The start point is the Chebyshev centre in ``w``.
 
@@ -23,7 +23,7 @@ import numpy as np
 from fneopt.center import chebyshev_center
 from fneopt.errors import ModelError
 from fneopt.model import ForceModel
-from fneopt.sampling.polytope import Target, reduce
+from fneopt.polytope import Target, reduce
 
 FORMATS = ("npz", "hopsy", "mps")
 

@@ -39,7 +39,7 @@ import numpy as np
 from scipy.linalg.blas import dger as _dger
 
 from fneopt.errors import ModelError
-from fneopt.sampling.polytope import ReducedPolytope
+from fneopt.polytope import ReducedPolytope
 
 DIRECTIONS = ("coordinate", "random")
 ENGINES = ("numba", "numpy")

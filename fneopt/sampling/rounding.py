@@ -32,9 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fneopt.polytope import ReducedPolytope
 from fneopt.sampling.diagnostics import ess_bulk
 from fneopt.sampling.hit_and_run import HitAndRun, WalkState
-from fneopt.sampling.polytope import ReducedPolytope
 
 #: stop rounding once the pilot covariance in the rounded coordinates is this well conditioned...
 CONDITION_TARGET = 3.0

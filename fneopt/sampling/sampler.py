@@ -1,6 +1,6 @@
 """Uniform (flat-measure) samples of a force polytope or a plain conic set.
 
-Pipeline: reduce to the affine hull (:mod:`~fneopt.sampling.polytope`), Chebyshev centre
+Pipeline: reduce to the affine hull (:mod:`fneopt.polytope`), Chebyshev centre
 (:mod:`fneopt.center`) as the start of every chain, covariance rounding by pilot runs
 (:mod:`~fneopt.sampling.rounding`; the pilots double as burn-in), then hit-and-run
 (:mod:`~fneopt.sampling.hit_and_run`) of all chains as one batch, thinned, and the ESS / R-hat
@@ -20,9 +20,9 @@ import numpy as np
 from fneopt.center import ChebyshevCenter, chebyshev_center, forces_in_input_order
 from fneopt.errors import ModelError
 from fneopt.model import ForceModel
+from fneopt.polytope import ReducedPolytope, Target, reduce
 from fneopt.sampling.diagnostics import RHAT_LIMIT, Diagnostics, check_mixing, diagnose
 from fneopt.sampling.hit_and_run import DIRECTIONS, ENGINES, HitAndRun
-from fneopt.sampling.polytope import ReducedPolytope, Target, reduce
 from fneopt.sampling.rounding import Rounding, covariance_rounding, dikin_rounding
 from fneopt.solve import SolverOptions
 
@@ -176,7 +176,7 @@ def sample(
     solver, options
         For the hull (implicit equalities) and the centre.
     reduced
-        A precomputed :func:`~fneopt.sampling.polytope.reduce` of ``target``.
+        A precomputed :func:`fneopt.polytope.reduce` of ``target``.
     warn
         Emit a :class:`~fneopt.sampling.diagnostics.MixingWarning` when R-hat exceeds
         ``rhat_limit`` or the smallest bulk ESS is below ``ess_limit`` (default 100 per chain).

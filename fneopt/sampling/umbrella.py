@@ -21,8 +21,8 @@ import numpy as np
 
 from fneopt.errors import ModelError
 from fneopt.model import ForceModel
+from fneopt.polytope import ReducedPolytope, reduce, solve_with_fallback
 from fneopt.sampling.diagnostics import ess_bulk
-from fneopt.sampling.polytope import ReducedPolytope, reduce, solve_with_fallback
 from fneopt.sampling.sampler import sample
 from fneopt.solve import ConicProblem, Status
 
@@ -132,7 +132,7 @@ def umbrella(model: ForceModel, functional: np.ndarray, *, windows: int = 10, dr
         vanishes like a power of (y_max - y) and the windows shrink, so tail fits that stay below
         the finite-size cutoff can save most windows.
     reduced
-        A precomputed :func:`~fneopt.sampling.polytope.reduce` of ``model``.
+        A precomputed :func:`fneopt.polytope.reduce` of ``model``.
 
     Notes
     -----

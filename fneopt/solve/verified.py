@@ -9,6 +9,7 @@ import numpy as np
 from fneopt.errors import InfeasibleError, SolverError, VerificationError
 from fneopt.model import ForceModel, Residuals
 from fneopt.solve.base import Outcome, Session
+from fneopt.solve.certificates import dual_infeasibility, upper_bound
 from fneopt.solve.status import Status
 
 
@@ -42,7 +43,7 @@ class Solution:
         Provenance.
     gap
         ``objective`` minus the lower bound that the solver's multipliers prove by weak duality
-        (:func:`fneopt.certificates.upper_bound`), scaled units: the optimum lies in
+        (:func:`fneopt.solve.certificates.upper_bound`), scaled units: the optimum lies in
         ``[objective - gap, objective]``. NaN where the backend gives no multipliers (OSQP, cvxpy)
         or the target is not a force model.
     """
@@ -131,8 +132,6 @@ def _check_optimality(model: ForceModel, outcome: Outcome, c: np.ndarray, object
     """A simplex 'optimal' must be optimal by the solver's own standard: its multipliers dual feasible
     (to :data:`DUAL_INFEASIBILITY_TOL`) and their dual objective equal to the primal one (``tolerance``
     relative). A stale or wrong hot start fails one of the two."""
-    from fneopt.certificates import dual_infeasibility
-
     minus_c = -np.asarray(c, dtype=float)
     worst = dual_infeasibility(model, minus_c, outcome.dual_eq, outcome.dual_ineq)
     dual_value = float(np.dot(model.b_eq, outcome.dual_eq))
@@ -153,8 +152,6 @@ def duality_gap(model: ForceModel, outcome: Outcome, c: np.ndarray, objective: f
     """
     if outcome.dual_eq is None or not isinstance(model, ForceModel):
         return float("nan")
-    from fneopt.certificates import upper_bound
-
     lower = -float(upper_bound(model, -np.asarray(c, dtype=float), outcome.dual_eq, outcome.dual_ineq))
     return objective - lower if np.isfinite(lower) else float("nan")
 

@@ -1,0 +1,432 @@
+"""A feasible set reduced to its affine hull: ``x = x0 + B w`` with an orthonormal basis ``B``.
+
+Works on a :class:`fneopt.model.ForceModel` (scaled variables ``x = f / force_scale``) and on a
+plain :class:`fneopt.solve.ConicProblem`. Steps:
+
+1. :func:`linear_form`: every linear inequality as a row of ``G x <= h`` (the model's ``G`` rows
+   and its finite variable bounds, e.g. ``-fn <= 0``), plus the equalities ``A_eq x = b_eq`` and
+   the second-order cones ``||x[t_k]|| <= mu x[n_k]``.
+2. :func:`find_implicit_equalities`: rows that hold with equality at every feasible point
+   (e.g. ``fn >= 0`` of a contact that can only carry zero force). One optimisation over the
+   homogenised set finds them all: maximise ``sum_i s_i`` subject to ``A x = lam b``,
+   ``G x + s <= lam h``, ``mu x_n,k - ||x_t,k|| >= sigma_k``, ``0 <= s, sigma <= 1``, ``lam >= 1``.
+   A relative-interior point, scaled up, makes every row that is not implicit slack by 1; an
+   implicit row can never be slack, so at any optimum ``s_i`` is 1 or 0 (threshold 1/2). A cone
+   with ``sigma_k = 0`` is either at its apex everywhere (``x_n = x_t = 0``) or the whole set lies
+   on one ray of its surface (``x_t = mu u x_n`` for a fixed unit vector ``u``).
+3. :func:`reduce`: the implicit equalities join ``A_eq``; the affine hull of the restricted
+   equalities is parametrised by ``B``, an orthonormal basis of their null space (dense QR with
+   column pivoting, so up to a few thousand variables: :data:`DENSE_HULL_LIMIT`), and ``x0``, the
+   relative-interior point projected onto the hull. Inequalities become dense rows in ``w``.
+
+Because ``B`` is orthonormal, Euclidean lengths (Chebyshev radii) and volumes (the flat measure)
+in ``w`` equal those in ``x`` within the hull. Any other full-rank basis (a sparse one, for large
+packings) keeps the uniform measure uniform (constant Jacobian) but not the radii.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+
+from fneopt.errors import ModelError, SolverError, VerificationError
+from fneopt.model import ForceModel
+from fneopt.solve import ConicProblem, Solution, SolverOptions, Status, VerifyTolerance, get_backend, minimize
+
+Target = ForceModel | ConicProblem
+
+#: largest number of variables for the dense QR basis of the affine hull (Q is n x n float64)
+DENSE_HULL_LIMIT = 8000
+#: implicit-equality test: a row is implicit when its slack variable is below this at the optimum
+IMPLICIT_THRESHOLD = 0.5
+#: relative tolerance (times the largest |R_ii|, times max(shape)) of the rank decision in the QR
+RANK_RTOL = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class LinearForm:
+    """The feasible set with every linear inequality as a row (full space, scaled variables).
+
+    Attributes
+    ----------
+    A_eq, b_eq
+        Equalities ``A_eq x = b_eq``.
+    G, h
+        All linear inequalities ``G x <= h``: the target's ``G`` rows, then its finite lower
+        bounds (``-x_j <= -lb_j``), then its finite upper bounds.
+    labels
+        One label per row of ``G``.
+    bound_variable
+        For bound rows the variable index, -1 for general rows.
+    cone_normal, cone_tangent, mu
+        Second-order cones ``||x[cone_tangent[k]]|| <= mu x[cone_normal[k]]``.
+    """
+
+    A_eq: sp.csr_matrix
+    b_eq: np.ndarray
+    G: sp.csr_matrix
+    h: np.ndarray
+    labels: tuple[str, ...]
+    bound_variable: np.ndarray
+    cone_normal: np.ndarray
+    cone_tangent: np.ndarray
+    mu: float
+    #: one label per row of ``A_eq`` (the model's: "force x grain 3", "stress xx", ...)
+    eq_labels: tuple[str, ...] = ()
+
+    @property
+    def n_vars(self) -> int:
+        return int(self.A_eq.shape[1])
+
+    @property
+    def n_cones(self) -> int:
+        return int(len(self.cone_normal))
+
+
+def linear_form(target: Target) -> LinearForm:
+    """The :class:`LinearForm` of a force model or a plain conic problem."""
+    n = target.n_vars
+    lb = np.asarray(target.lb, dtype=float)
+    ub = np.asarray(target.ub, dtype=float)
+    lo = np.flatnonzero(np.isfinite(lb))
+    hi = np.flatnonzero(np.isfinite(ub))
+    eye = sp.identity(n, format="csr")
+    G = sp.vstack([sp.csr_matrix(target.G), -eye[lo], eye[hi]], format="csr")
+    h = np.concatenate([np.asarray(target.h, dtype=float), -lb[lo], ub[hi]])
+    base = list(target.ineq_labels) if len(target.ineq_labels) == target.G.shape[0] else [
+        f"inequality {k}" for k in range(target.G.shape[0])]
+    if isinstance(target, ForceModel):
+        names = _variable_names(target)
+    else:
+        names = [f"x[{k}]" for k in range(n)]
+    labels = base + [f"{names[k]} >= {lb[k]:g}" for k in lo] + [f"{names[k]} <= {ub[k]:g}" for k in hi]
+    bound_var = np.concatenate([np.full(target.G.shape[0], -1), lo, hi]).astype(np.int64)
+    cone_n = np.asarray(target.soc_normal, dtype=np.int64).reshape(-1)
+    cone_t = np.asarray(target.soc_tangent, dtype=np.int64).reshape(-1, 2)
+    n_eq = target.A_eq.shape[0]
+    eq_labels = tuple(target.eq_labels) if len(target.eq_labels) == n_eq else tuple(f"equality {k}" for k in range(n_eq))
+    return LinearForm(sp.csr_matrix(target.A_eq), np.asarray(target.b_eq, dtype=float), G, h, tuple(labels),
+                      bound_var, cone_n, cone_t, float(target.mu) if len(cone_n) else 0.0, eq_labels)
+
+
+def _variable_names(model: ForceModel) -> list[str]:
+    ids = model.network.contact_id
+    return [f"f{comp} contact {cid}" for comp in model.component_names for cid in ids]
+
+
+@dataclass(frozen=True)
+class ImplicitEqualities:
+    """Inequalities that hold with equality on the whole feasible set.
+
+    Attributes
+    ----------
+    rows
+        Indices into :attr:`LinearForm.G` of implicit linear rows.
+    apex_cones
+        Cone indices whose apex (``x_n = 0``, ``x_t = 0``) holds everywhere.
+    ray_cones, ray_directions
+        Cones on one ray of whose surface the set lies (``x_t = mu u x_n``, ``u`` a unit 2-vector,
+        one row of ``ray_directions`` per cone).
+    labels
+        Readable description of each implicit equality.
+    relative_interior
+        A point of the relative interior (scaled variables), from the same optimisation.
+    """
+
+    rows: np.ndarray
+    apex_cones: np.ndarray
+    ray_cones: np.ndarray
+    ray_directions: np.ndarray
+    labels: tuple[str, ...]
+    relative_interior: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(len(self.rows) + len(self.apex_cones) + len(self.ray_cones))
+
+
+def find_implicit_equalities(form: LinearForm, solver: str = "auto", options: SolverOptions | None = None
+                             ) -> ImplicitEqualities:
+    """Find every implicit equality with one LP (SOCP with cones); see the module docstring.
+
+    Raises
+    ------
+    InfeasibleError
+        The set is empty.
+    SolverError, VerificationError
+        The optimisation failed.
+    """
+    n, m, K = form.n_vars, form.G.shape[0], form.n_cones
+    # variables: x (n), s (m), sigma (K), q (K), lam (1); q_k = x_n,k - sigma_k / mu, ||x_t,k|| <= mu q_k
+    n_tot = n + m + 2 * K + 1
+    lam = n_tot - 1
+    A_rows = [sp.hstack([form.A_eq, sp.csr_matrix((form.A_eq.shape[0], m + 2 * K)), -form.b_eq[:, None]])]
+    if K:
+        pick_n = sp.csr_matrix((np.ones(K), (np.arange(K), form.cone_normal)), shape=(K, n))
+        A_rows.append(sp.hstack([-pick_n, sp.csr_matrix((K, m)), sp.identity(K) / form.mu, sp.identity(K),
+                                 sp.csr_matrix((K, 1))]))
+    A = sp.vstack(A_rows, format="csr")
+    G = sp.hstack([form.G, sp.identity(m), sp.csr_matrix((m, 2 * K)), -form.h[:, None]], format="csr")
+    lb = np.concatenate([np.full(n, -np.inf), np.zeros(m + K), np.full(K, -np.inf), [1.0]])
+    ub = np.concatenate([np.full(n, np.inf), np.ones(m + K), np.full(K, np.inf), [np.inf]])
+    problem = ConicProblem(
+        A_eq=A, b_eq=np.zeros(A.shape[0]), G=G, h=np.zeros(m), lb=lb, ub=ub,
+        soc_normal=np.arange(K) + n + m + K, soc_tangent=form.cone_tangent.copy(), mu=form.mu,
+        eq_labels=_homogenised_labels(form, A.shape[0]), ineq_labels=tuple(form.labels),
+    )
+    cost = np.zeros(n_tot)
+    cost[n:n + m + K] = -1.0
+    sol, _ = solve_with_fallback(problem, cost, solver, options)
+    if sol.status is not Status.OPTIMAL:
+        raise ModelError("the implicit-equality search came back unbounded; the constraints are inconsistent")
+    z = sol.x
+    scale = float(z[lam])
+    x = z[:n] / scale
+    s = z[n:n + m]
+    sigma = z[n + m:n + m + K]
+    rows = np.flatnonzero(s < IMPLICIT_THRESHOLD)
+    tight = np.flatnonzero(sigma < IMPLICIT_THRESHOLD)
+    apex, ray, dirs = [], [], []
+    typical = max(1.0, float(np.max(np.abs(x), initial=0.0)))
+    for k in tight:
+        xt = x[form.cone_tangent[k]]
+        if x[form.cone_normal[k]] <= 1e-9 * typical:
+            apex.append(k)
+        else:
+            ray.append(k)
+            dirs.append(xt / max(np.linalg.norm(xt), 1e-300))
+    labels = [form.labels[r] + " (implicit equality)" for r in rows]
+    labels += [f"cone {k} at its apex" for k in apex] + [f"cone {k} on one surface ray" for k in ray]
+    return ImplicitEqualities(rows.astype(np.int64), np.asarray(apex, dtype=np.int64), np.asarray(ray, dtype=np.int64),
+                              np.asarray(dirs, dtype=float).reshape(-1, 2), tuple(labels), x)
+
+
+def _homogenised_labels(form: LinearForm, n_rows: int) -> tuple[str, ...]:
+    """Row labels of the implicit-equality LP: the form's equalities, then one per cone's slack row."""
+    labels = form.eq_labels if len(form.eq_labels) == form.A_eq.shape[0] else tuple(
+        f"equality {k}" for k in range(form.A_eq.shape[0]))
+    return labels + tuple(f"cone {k} margin" for k in range(n_rows - len(labels)))
+
+
+def zero_force_contacts(model: ForceModel, form: LinearForm, implicit: ImplicitEqualities) -> tuple[int, ...]:
+    """Input ids of the contacts whose ``fn >= 0`` row (or cone apex) is an implicit equality of ``model``."""
+    m = model.n_contacts
+    var = form.bound_variable[implicit.rows]
+    cols = {int(v) for v in var if 0 <= v < m}
+    cols |= {int(form.cone_normal[k]) for k in implicit.apex_cones}
+    return tuple(sorted(int(model.network.contact_id[c]) for c in cols))
+
+
+def pick_backend(solver: str, problem: ConicProblem):
+    """``auto``: HiGHS (exact simplex vertices) without cones, Clarabel with them; otherwise by name."""
+    if solver.lower() == "auto":
+        return get_backend("clarabel" if problem.has_cones else "highs")
+    return get_backend(solver, problem)  # type: ignore[arg-type]
+
+
+#: tolerance of the fallback Clarabel re-solve after an inaccurate first solve (as fneopt.bounds)
+FALLBACK_TOLERANCE = 1e-7
+
+
+def fallback_backend(problem: ConicProblem, failed: str) -> tuple[str, SolverOptions | None]:
+    """Backend and options to re-solve with after ``failed`` stopped short of its tolerance.
+
+    LPs go to HiGHS (a simplex vertex, exact to rounding); cones, or an LP that HiGHS itself could
+    not finish, to a fresh Clarabel at :data:`FALLBACK_TOLERANCE` (as :mod:`fneopt.bounds` does).
+    """
+    if problem.has_cones or failed == "highs":
+        return "clarabel", SolverOptions(tolerance=FALLBACK_TOLERANCE)
+    return "highs", None
+
+
+def solve_with_fallback(problem: ConicProblem, cost: np.ndarray, solver: str = "auto",
+                        options: SolverOptions | None = None) -> tuple[Solution, str]:
+    """Verified minimum of ``cost @ x`` over ``problem`` and the name of the backend that found it.
+
+    The backend is :func:`pick_backend`'s. A stop short of its tolerance (status INACCURATE, e.g.
+    Clarabel's AlmostSolved on a thin polytope), or an 'optimal' point that fails verification
+    (HiGHS on the homogenised implicit-equality LP of a polytope ~1e-6 from empty: the scale
+    ``lam`` ~ 1e6 turns its relative feasibility tolerance into absolute residuals ~1e-6), is
+    re-solved once by :func:`fallback_backend`; any other failure is raised.
+
+    Raises
+    ------
+    InfeasibleError
+        The set is empty.
+    SolverError, VerificationError
+        Both solves failed (or the first failed otherwise than INACCURATE or verification).
+    """
+    backend = pick_backend(solver, problem)
+    session = backend.open(problem, options)  # type: ignore[arg-type]
+    tol = VerifyTolerance(backend.default_verify, backend.default_verify)
+    try:
+        return minimize(session, cost, tol), backend.name
+    except (SolverError, VerificationError) as exc:
+        if isinstance(exc, SolverError) and exc.status != Status.INACCURATE.value:
+            raise
+        name, fb_options = fallback_backend(problem, backend.name)
+        fb = get_backend(name, problem)  # type: ignore[arg-type]
+        fb_tol = VerifyTolerance(fb.default_verify, fb.default_verify)
+        return minimize(fb.open(problem, fb_options), cost, fb_tol), fb.name  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True, eq=False)
+class ReducedPolytope:
+    """The feasible set in hull coordinates: ``x = x0 + basis @ w``.
+
+    Constraints in ``w`` (dimension ``dim``): ``G w <= h`` (dense) and, per active cone k,
+    ``||xt0[k] + Bt[k] w|| <= mu (xn0[k] + Bn[k] w)``.
+
+    Attributes
+    ----------
+    form, implicit
+        The full-space form and its implicit equalities.
+    A_hull, b_hull
+        The full-space equalities including the implicit ones (sparse).
+    x0, basis
+        Point of the hull (relative interior) and orthonormal basis, shapes (n,), (n, dim).
+    G, h, rows
+        Reduced inequalities and, per row, its index in ``form.G``. Rows that are implicit
+        equalities, or constant on the hull (zero projected normal), are left out.
+    row_norm
+        ``||B^T g_i||``: the length of the projection of each full-space row onto the hull.
+    cones
+        Indices of the cones still active (not at the apex or on a ray).
+    Bn, xn0, Bt, xt0, mu
+        Cone data: ``x_n = xn0 + Bn w`` (K,), (K, dim); ``x_t = xt0 + Bt w`` (K, 2), (K, 2, dim).
+    """
+
+    form: LinearForm
+    implicit: ImplicitEqualities
+    A_hull: sp.csr_matrix
+    b_hull: np.ndarray
+    x0: np.ndarray
+    basis: np.ndarray
+    G: np.ndarray
+    h: np.ndarray
+    rows: np.ndarray
+    row_norm: np.ndarray
+    cones: np.ndarray
+    Bn: np.ndarray
+    xn0: np.ndarray
+    Bt: np.ndarray
+    xt0: np.ndarray
+    mu: float
+
+    @property
+    def dim(self) -> int:
+        return int(self.basis.shape[1])
+
+    @property
+    def n_vars(self) -> int:
+        return int(self.basis.shape[0])
+
+    def to_full(self, w: np.ndarray) -> np.ndarray:
+        """Full-space scaled variables of reduced points ``w`` (shape (..., dim) -> (..., n))."""
+        return self.x0 + np.asarray(w) @ self.basis.T
+
+    def to_reduced(self, x: np.ndarray) -> np.ndarray:
+        """Orthogonal projection of full-space points onto hull coordinates."""
+        return (np.asarray(x) - self.x0) @ self.basis
+
+    def linear_slack(self, w: np.ndarray) -> np.ndarray:
+        """``h - G w`` for points ``w`` (..., dim)."""
+        return self.h - np.asarray(w) @ self.G.T
+
+    def cone_slack(self, w: np.ndarray) -> np.ndarray:
+        """``mu x_n - ||x_t||`` of every active cone at points ``w`` (..., dim) -> (..., K)."""
+        w = np.asarray(w)
+        xn = self.xn0 + w @ self.Bn.T
+        xt = self.xt0 + np.einsum("...d,kad->...ka", w, self.Bt)
+        return self.mu * xn - np.linalg.norm(xt, axis=-1)
+
+
+def reduce(target: Target | LinearForm, solver: str = "auto", options: SolverOptions | None = None,
+           implicit: ImplicitEqualities | None = None) -> ReducedPolytope:
+    """Reduce a force model or conic problem to its affine hull (module docstring).
+
+    Raises
+    ------
+    ModelError
+        More than :data:`DENSE_HULL_LIMIT` variables (a sparse basis is not implemented yet).
+    InfeasibleError
+        The set is empty.
+    """
+    form = target if isinstance(target, LinearForm) else linear_form(target)
+    n = form.n_vars
+    if n > DENSE_HULL_LIMIT:
+        raise ModelError(f"{n} variables exceed the dense affine-hull limit {DENSE_HULL_LIMIT}; "
+                         "a sparse null-space basis is not implemented yet")
+    imp = implicit or find_implicit_equalities(form, solver, options)
+    extra_rows = [form.G[imp.rows]]
+    extra_rhs = [form.h[imp.rows]]
+    for k in imp.apex_cones:
+        idx = np.concatenate([[form.cone_normal[k]], form.cone_tangent[k]])
+        extra_rows.append(sp.csr_matrix((np.ones(3), (np.arange(3), idx)), shape=(3, n)))
+        extra_rhs.append(np.zeros(3))
+    for k, u in zip(imp.ray_cones, imp.ray_directions):
+        # x_t,a - mu u_a x_n = 0 for a = 1, 2
+        r = np.array([0, 0, 1, 1])
+        c = np.array([form.cone_tangent[k][0], form.cone_normal[k], form.cone_tangent[k][1], form.cone_normal[k]])
+        v = np.array([1.0, -form.mu * u[0], 1.0, -form.mu * u[1]])
+        extra_rows.append(sp.csr_matrix((v, (r, c)), shape=(2, n)))
+        extra_rhs.append(np.zeros(2))
+    A_hull = sp.vstack([form.A_eq] + extra_rows, format="csr")
+    b_hull = np.concatenate([form.b_eq] + extra_rhs)
+    x0, basis = affine_hull(A_hull, b_hull, imp.relative_interior)
+
+    # linear rows that still constrain: not implicit, with a non-zero projection onto the hull;
+    # a surface-ray cone leaves x_n >= 0 behind as a linear row
+    keep = np.ones(form.G.shape[0], dtype=bool)
+    keep[imp.rows] = False
+    G_full = form.G
+    h_full = form.h
+    row_ids = np.arange(form.G.shape[0])
+    if len(imp.ray_cones):
+        G_full = sp.vstack([G_full, sp.csr_matrix((-np.ones(len(imp.ray_cones)),
+                                                   (np.arange(len(imp.ray_cones)), form.cone_normal[imp.ray_cones])),
+                                                  shape=(len(imp.ray_cones), n))], format="csr")
+        h_full = np.concatenate([h_full, np.zeros(len(imp.ray_cones))])
+        keep = np.concatenate([keep, np.ones(len(imp.ray_cones), dtype=bool)])
+        row_ids = np.concatenate([row_ids, -1 - np.arange(len(imp.ray_cones))])
+    G_red = np.asarray(G_full @ basis)
+    h_red = h_full - G_full @ x0
+    norms = np.linalg.norm(G_red, axis=1)
+    full_norms = np.sqrt(np.asarray(G_full.multiply(G_full).sum(axis=1)).ravel())
+    constant = norms <= 1e-12 * np.maximum(full_norms, 1e-300)
+    keep &= ~constant
+    cones = np.setdiff1d(np.arange(form.n_cones), np.concatenate([imp.apex_cones, imp.ray_cones]))
+    cn = form.cone_normal[cones]
+    ct = form.cone_tangent[cones]
+    return ReducedPolytope(
+        form=form, implicit=imp, A_hull=A_hull, b_hull=b_hull, x0=x0, basis=basis,
+        G=np.ascontiguousarray(G_red[keep]), h=h_red[keep], rows=row_ids[keep], row_norm=norms[keep],
+        cones=cones, Bn=basis[cn], xn0=x0[cn], Bt=basis[ct], xt0=x0[ct], mu=form.mu,
+    )
+
+
+def affine_hull(A: sp.spmatrix, b: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(x0, B)``: ``point`` projected onto ``{A x = b}`` and an orthonormal basis of ``null(A)``.
+
+    Dense QR with column pivoting of ``A^T``; rows found dependent (rank tolerance
+    ``max(shape) eps |R_00|``) are dropped. ``x0 = point - A^+ (A point - b)``.
+    """
+    n = A.shape[1]
+    point = np.asarray(point, dtype=float)
+    if A.shape[0] == 0:
+        return point.copy(), np.eye(n)
+    At = A.T.toarray() if sp.issparse(A) else np.asarray(A, dtype=float).T
+    Q, R, piv = scipy.linalg.qr(At, mode="full", pivoting=True, check_finite=False)
+    diag = np.abs(np.diag(R))
+    if diag.size == 0 or diag[0] == 0:
+        return point.copy(), np.eye(n)
+    tol = RANK_RTOL * max(At.shape) * np.finfo(float).eps * diag[0]
+    rank = int(np.sum(diag > tol))
+    Q1 = Q[:, :rank]
+    residual = (A @ point - b)[piv[:rank]]
+    y = scipy.linalg.solve_triangular(R[:rank, :rank], residual, trans="T", check_finite=False)
+    x0 = point - Q1 @ y
+    return x0, np.ascontiguousarray(Q[:, rank:])
