@@ -298,6 +298,7 @@ def build_model(
     stress: Any = None,
     cone: ConeApproximation | None = None,
     prune: bool = True,
+    force_scale: float | None = None,
 ) -> ForceModel:
     """Build the force polytope of ``network``.
 
@@ -319,6 +320,10 @@ def build_model(
         3D friction only: the exact cone (default) or a pyramid.
     prune
         Remove rattlers first (reported in ``prune_report``).
+    force_scale
+        Force unit of the scaled variables (``x = f / force_scale``); default: from the imposed
+        stress or loads. Needed by an open network with neither (measured forces against fixed
+        walls: the polytope is then a cone through zero), e.g. the mean measured normal force.
 
     Raises
     ------
@@ -333,11 +338,13 @@ def build_model(
     frictional = mu_val > 0
     net, report = network.prune_rattlers(frictional=frictional) if prune else (network, PruneReport((), (), 0))
     target = _target_stress(net, pressure, stress)
-    if target is None and not np.any(net.load != 0):
+    if target is None and not np.any(net.load != 0) and force_scale is None:
         raise ModelError("nothing is imposed: give a pressure or stress (periodic cell) or grain loads")
+    if force_scale is not None and not (np.isfinite(force_scale) and force_scale > 0):
+        raise ModelError(f"force_scale must be finite and > 0, got {force_scale!r}")
 
     length_scale = float(np.mean(net.branch_length)) if net.n_contacts else 1.0
-    force_scale = _force_scale(net, target, length_scale)
+    force_scale = float(force_scale) if force_scale is not None else _force_scale(net, target, length_scale)
     m = net.n_contacts
     n_t = (net.dim - 1) if frictional else 0
     tangents = net.tangent_basis() if frictional else None
