@@ -264,8 +264,8 @@ def contact_bounds(
         bar.update(skipped)
         bar.close()
 
-    table = _table(model, names, rows, lower, upper)
-    table, eta_by, undefined, norm_name = _add_eta(table, normalisation)
+    table = bounds_table(model, names, rows, lower, upper)
+    table, eta_by, undefined, norm_name = add_eta(table, normalisation)
     finite = table.loc[table["status"] != "rattler", "eta"]
     eta_mean = float(finite.mean()) if finite.notna().any() else float("nan")
     return BoundsResult(
@@ -337,7 +337,7 @@ def _progress_bar(total: int, show: bool):
     return tqdm(total=total, desc="bounds", unit="LP", leave=False)
 
 
-def _table(model: ForceModel, names, rows, lower, upper) -> pd.DataFrame:
+def bounds_table(model: ForceModel, names, rows, lower, upper) -> pd.DataFrame:
     net = model.network
     records = []
     for comp in names:
@@ -382,7 +382,7 @@ def eta(minimum: np.ndarray, maximum: np.ndarray, scale: np.ndarray | float | No
     return out
 
 
-def _add_eta(table: pd.DataFrame, normalisation: str | float):
+def add_eta(table: pd.DataFrame, normalisation: str | float):
     live = table["status"] != "rattler"
     normal = table.index.get_level_values("component") == "n"
     mid_normal = 0.5 * (table.loc[live & normal, "min"] + table.loc[live & normal, "max"])

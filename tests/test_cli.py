@@ -37,11 +37,27 @@ def test_bounds_csv_columns_and_values(tri, tmp_path, capsys):
     out = tmp_path / "bounds.csv"
     assert main(["bounds", str(tri), "--out", str(out), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["status"] == "optimal" and summary["max_residual"] < 1e-9
+    assert summary["status"] == "certified" and summary["max_residual"] < 1e-9
+    assert summary["worst_width_over_f"] <= summary["error"] == 1e-6
     df = pd.read_csv(out)
-    assert list(df.columns) == ["contact", "i", "j", "component", "min", "max", "eta"]
+    assert list(df.columns) == ["contact", "i", "j", "component", "min", "max", "eta", "min_lower", "max_upper",
+                                "width", "path_min", "path_max"]
     assert len(df) == 108
-    assert np.allclose(df["max"], 6.0, atol=1e-7) and np.allclose(df["min"], 0.0, atol=1e-7)
+    assert np.allclose(df["max"], 6.0, atol=1e-6) and np.allclose(df["min"], 0.0, atol=1e-6)
+    assert np.all(df["max_upper"] >= 6.0 - 1e-12) and np.all(df["min_lower"] <= 1e-12)
+
+
+def test_bounds_exact_and_selection_options(tri, tmp_path, capsys):
+    out = tmp_path / "bounds.csv"
+    assert main(["bounds", str(tri), "--exact", "--contacts", "0,3", "--components", "n", "--out", str(out),
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["status"] == "exact" and summary["selection"]["selected_contacts"] == 2
+    df = pd.read_csv(out)
+    assert df["contact"].tolist() == [0, 3] and np.allclose(df["max"], 6.0, atol=1e-9)
+    assert main(["bounds", str(tri), "--sample", "10", "--seed", "3", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["sampled_eta"]["sampled"] == 10 and summary["sampled_eta"]["estimate"]["n"] == pytest.approx(2.0)
 
 
 def test_bounds_frictional_has_tangential_rows(tri, tmp_path):
@@ -68,10 +84,19 @@ def test_infeasible_stress_exit_code(tri, capsys):
 
 @pytest.mark.parametrize("args, text", [
     (["info", "missing.json"], "missing.json"),
-    (["bounds", "{net}", "--mu", "-1"], "mu must be finite and >= 0"),
+    (["bounds", "{net}", "--mu", "-1"], "argument --mu: takes a finite number >= 0"),
     (["bounds", "{net}", "--stress", "1,x,0"], "--stress takes numbers"),
     (["bounds", "{net}", "--stress", "measured"], "recorded contact forces"),
     (["bounds", "{net}", "--solver", "nope"], "unknown solver"),
+    (["bounds", "{net}", "--contacts", "0,999"], "unknown contact ids"),
+    (["bounds", "{net}", "--contacts", "a,b"], "--contacts takes contact ids"),
+    (["bounds", "{net}", "--components", "x"], "--components takes"),
+    (["bounds", "{net}", "--region", "0,1,0"], "--region takes 2 numbers per axis"),
+    (["bounds", "{net}", "--error", "-1"], "--error must be a positive number"),
+    (["bounds", "{net}", "--sample", "5"], "--sample needs --seed"),
+    (["bounds", "{net}", "--eta-error", "0.1"], "--eta-error needs --sample"),
+    (["bounds", "{net}", "--normalisation", "banana"], "--normalisation must be"),
+    (["bounds", "{net}", "--workers", "0"], "--workers must be at least 1"),
     (["info", "{bad}"], "grains.radius"),
 ])
 def test_errors_are_one_line_without_traceback(tri, tmp_path, args, text):

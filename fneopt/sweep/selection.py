@@ -1,0 +1,132 @@
+"""Which bounds a sweep answers: contact ids, a region of the cell, components, a random sample."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from fneopt.errors import ModelError
+from fneopt.model import ForceModel
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The bounds to compute; every field narrows the set, None means no restriction.
+
+    Attributes
+    ----------
+    contacts
+        Input contact ids (rows of the network file, as in the bounds table). Unknown ids are an
+        error; pruned contacts (rattlers) appear as ``rattler`` rows (min = max = 0).
+    region
+        A box ``[(lo_1, hi_1), ..., (lo_d, hi_d)]`` for the contact points (midpoints of the
+        branch vectors): in cell (fractional) coordinates for a periodic cell, wrapped into
+        [0, 1); in the network's length units for an open one.
+    components
+        Subset of ``n``, ``t`` (2D), ``t1``, ``t2`` (3D).
+    sample
+        Draw this many of the remaining load-bearing contacts at random (``seed``).
+    seed
+        Seed of that draw (an int, or a ``numpy.random.Generator``).
+    """
+
+    contacts: tuple[int, ...] | None = None
+    region: tuple[tuple[float, float], ...] | None = None
+    components: tuple[str, ...] | None = None
+    sample: int | None = None
+    seed: int | np.random.Generator | None = None
+
+    def resolve(self, model: ForceModel) -> tuple[np.ndarray, tuple[str, ...]]:
+        """Model contact rows (ascending) and component names.
+
+        Raises
+        ------
+        ModelError
+            Unknown contact ids or components, a malformed region, a sample size below 1 or a
+            sample without a seed.
+        """
+        names = tuple(self.components) if self.components else tuple(model.component_names)
+        unknown = [c for c in names if c not in model.component_names]
+        if unknown:
+            raise ModelError(f"unknown components {unknown}; this model has {list(model.component_names)}")
+        net = model.network
+        keep = np.ones(model.n_contacts, dtype=bool)
+        if self.contacts is not None:
+            wanted = np.asarray(self.contacts, dtype=np.int64)
+            known = np.concatenate([net.contact_id, np.asarray(model.prune_report.contacts, dtype=np.int64)])
+            missing = np.setdiff1d(wanted, known)
+            if missing.size:
+                raise ModelError(f"unknown contact ids {missing[:10].tolist()}: "
+                                 f"the network has ids 0..{model.input_contacts - 1}")
+            keep &= np.isin(net.contact_id, wanted)
+        if self.region is not None:
+            keep &= self._in_region(model)
+        rows = np.flatnonzero(keep)
+        if self.sample is not None:
+            k = int(self.sample)
+            if k < 1:
+                raise ModelError(f"sample must be at least 1 contact, got {self.sample}")
+            if self.seed is None:
+                raise ModelError("a random sample of contacts needs a seed")
+            rng = self.seed if isinstance(self.seed, np.random.Generator) else np.random.default_rng(self.seed)
+            if k < rows.size:
+                rows = np.sort(rng.choice(rows, size=k, replace=False))
+        return rows, names
+
+    def _in_region(self, model: ForceModel) -> np.ndarray:
+        net = model.network
+        d = net.dim
+        try:
+            box = np.asarray(self.region, dtype=float).reshape(d, 2)
+        except ValueError:
+            raise ModelError(f"region needs {d} (lo, hi) pairs for a {d}D network, got {self.region!r}") from None
+        if not np.all(np.isfinite(box)) or np.any(box[:, 0] > box[:, 1]):
+            raise ModelError(f"region bounds must be finite with lo <= hi, got {box.tolist()}")
+        point = net.position[net.i] + 0.5 * net.branch
+        if net.periodic:
+            cell = np.asarray(net.box, dtype=float)  # rows: cell vectors
+            frac = np.linalg.solve(cell.T, point.T).T
+            point = frac - np.floor(frac)
+        return np.all((point >= box[:, 0]) & (point <= box[:, 1]), axis=1)
+
+    def restrict_rattlers(self, table: pd.DataFrame) -> pd.DataFrame:
+        """Keep the rattler rows only for asked-for contacts (all of them when no contact list was given)."""
+        rattler = table["status"] == "rattler"
+        if self.contacts is None and self.region is None and self.sample is None:
+            return table
+        keep = ~rattler
+        if self.contacts is not None:
+            keep |= rattler & table.index.get_level_values("contact").isin(list(self.contacts))
+        return table[keep]
+
+    def describe(self, model: ForceModel, rows: np.ndarray, names: tuple[str, ...]) -> dict[str, Any]:
+        """What was asked and how many load-bearing contacts it selected (JSON-ready)."""
+        return {
+            "contacts": None if self.contacts is None else len(self.contacts),
+            "region": None if self.region is None else [list(map(float, r)) for r in self.region],
+            "components": list(names),
+            "sample": self.sample,
+            "seed": self.seed if isinstance(self.seed, int) or self.seed is None else "generator",
+            "selected_contacts": int(len(rows)),
+            "load_bearing_contacts": int(model.n_contacts),
+        }
+
+
+def parse_region(text: str) -> tuple[tuple[float, float], ...]:
+    """``--region x0,x1,y0,y1[,z0,z1]`` as (lo, hi) pairs.
+
+    Raises
+    ------
+    ModelError
+        Not an even number of numbers.
+    """
+    try:
+        values = [float(v) for v in text.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        raise ModelError(f"--region takes numbers lo,hi per axis (e.g. 0,0.5,0,0.5), got {text!r}") from None
+    if len(values) not in (4, 6):
+        raise ModelError(f"--region takes 2 numbers per axis (4 in 2D, 6 in 3D), got {len(values)}")
+    return tuple((values[k], values[k + 1]) for k in range(0, len(values), 2))

@@ -1,0 +1,174 @@
+"""One objective at a time, to a certified error: the per-worker solvers of the bounds sweep.
+
+Each worker owns one :class:`ObjectiveSolver`. For an objective ``max c^T x`` (or ``min``) it
+returns an :class:`Answer`: a certified interval ``[lower, upper]`` that contains the exact
+optimum, and a verified feasible force network that attains the primal end of it. Paths, cheapest
+first, each tried only when the one before leaves the interval wider than the requested error:
+
+``ipm``
+    One Clarabel solve at tolerance ``error / IPM_TOLERANCE_FACTOR`` (the solver object is built
+    once per worker; only the objective is updated in place). The dual end comes from the
+    multipliers by weak duality (:func:`fneopt.solve.certificates.upper_bound`, box from the
+    stress-trace row), the primal end from a repaired feasible point
+    (:meth:`fneopt.certificates.Certifier.repair`).
+``ipm-tight``
+    The same with a second Clarabel object at a 100x tighter tolerance.
+``exact``
+    HiGHS, cold interior point + crossover to an optimal vertex; its own multipliers certify it.
+
+Measured on a 2D frictionless jammed packing (N = 1500, 3337 variables, this machine), per LP:
+Clarabel at 1e-8 took 21 iterations and left certified intervals up to 4.7e-5 <f> (its point
+6.6e-6 off the vertex value); at 1e-9, 23 iterations and 4.2e-6; at 1e-10, 24 iterations and
+1.1e-7; the certificate itself costs ~4 ms. Hence ``IPM_TOLERANCE_FACTOR = 5000``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from fneopt.certificates import Certifier
+from fneopt.errors import FneoptError, ModelError
+from fneopt.model import ForceModel
+from fneopt.solve import SolverOptions, Status, get_backend
+from fneopt.solve.verified import infeasible_error
+
+#: Clarabel tolerance = certified error (scaled) / this factor (see the module docstring)
+IPM_TOLERANCE_FACTOR = 5000.0
+#: tolerance range handed to Clarabel (it ends AlmostSolved below ~1e-12 on these LPs)
+IPM_TOLERANCE_RANGE = (1e-12, 1e-5)
+#: the ``ipm-tight`` path's tolerance is the first one divided by this
+TIGHT_FACTOR = 100.0
+#: names of the paths, in the order they are tried; ``Answer.path`` holds an index into this
+PATHS = ("ipm", "ipm-tight", "exact")
+
+
+@dataclass(frozen=True)
+class Answer:
+    """The certified optimum of one objective (scaled units, ``x = f / force_scale``).
+
+    Attributes
+    ----------
+    lower, upper
+        An interval that contains the exact optimum: for a maximum, ``lower`` is attained by ``x``
+        and ``upper`` is proven by weak duality; for a minimum the other way round. ``inf`` /
+        ``-inf`` for unbounded objectives.
+    x
+        A verified feasible force network (None when unbounded).
+    path
+        Index into :data:`PATHS`: which path gave the interval.
+    iterations, seconds
+        Solver iterations and wall time over every path tried.
+    residual
+        Largest relative residual of ``x`` (:meth:`ForceModel.verify`).
+    """
+
+    lower: float
+    upper: float
+    x: np.ndarray | None
+    path: int
+    iterations: int
+    seconds: float
+    residual: float
+
+    @property
+    def width(self) -> float:
+        return self.upper - self.lower
+
+
+def ipm_tolerance(error_scaled: float) -> float:
+    """The Clarabel tolerance of the ``ipm`` path for a certified error (scaled force units)."""
+    lo, hi = IPM_TOLERANCE_RANGE
+    return float(np.clip(error_scaled / IPM_TOLERANCE_FACTOR, lo, hi))
+
+
+class ObjectiveSolver:
+    """The solvers of one worker for objectives over one model, to a certified error.
+
+    Parameters
+    ----------
+    model
+        The force model.
+    certifier
+        Box, interior point and projection (built once per sweep, shared read-only).
+    error
+        Certified error per bound, scaled force units (``inf`` with ``exact``).
+    exact
+        Only the ``exact`` path: vertex-exact answers, certified by the vertex's multipliers.
+    """
+
+    def __init__(self, model: ForceModel, certifier: Certifier, error: float, exact: bool = False):
+        self.model = model
+        self.certifier = certifier
+        self.error = float(error)
+        self.exact = bool(exact)
+        self._tolerance = ipm_tolerance(self.error) if np.isfinite(self.error) else 1e-8
+        self._sessions: dict[int, object] = {}
+
+    def _session(self, path: int):
+        if path not in self._sessions:
+            if path == 2:
+                self._sessions[path] = get_backend("highs").open(self.model, SolverOptions(lp_method="ipm"))
+            else:
+                tol = self._tolerance if path == 0 else max(self._tolerance / TIGHT_FACTOR, IPM_TOLERANCE_RANGE[0])
+                self._sessions[path] = get_backend("clarabel").open(self.model, SolverOptions(tolerance=tol))
+        return self._sessions[path]
+
+    def solve(self, c: np.ndarray, sense: str) -> Answer:
+        """Certified optimum of ``c @ x``; ``sense`` is ``max`` or ``min``.
+
+        Raises
+        ------
+        InfeasibleError
+            The polytope is empty (proven by the solver).
+        FneoptError
+            No path certified the interval to the requested error (the message gives the widths).
+        """
+        if sense not in ("max", "min"):
+            raise ModelError(f"sense must be 'max' or 'min', got {sense!r}")
+        c = np.asarray(c, dtype=float)
+        paths = (2,) if self.exact else ((0, 1, 2) if self.model.n_vars and not self.model.has_cones else (0, 1))
+        if self.exact and self.model.has_cones:
+            raise ModelError("exact (vertex) bounds need an LP; with 3D cones use a certified error instead")
+        seconds, iterations, tried = 0.0, 0, []
+        for path in paths:
+            start = time.perf_counter()
+            answer = self._attempt(path, c, sense)
+            seconds += time.perf_counter() - start
+            iterations += answer.iterations if answer is not None else 0
+            if answer is None:
+                tried.append(f"{PATHS[path]}: no solution")
+                continue
+            unbounded = answer.x is None
+            if unbounded or answer.width <= self.error or path == paths[-1]:
+                # the last path's interval stands as it is, wider than asked or not: the sweep reports it
+                return Answer(answer.lower, answer.upper, answer.x, path, iterations, seconds, answer.residual)
+            tried.append(f"{PATHS[path]}: width {answer.width:.3g}")
+        raise FneoptError(f"no path solved {sense} of the objective (error {self.error:.3g}, scaled): " + "; ".join(tried))
+
+    def _attempt(self, path: int, c: np.ndarray, sense: str) -> Answer | None:
+        session = self._session(path)
+        q = -c if sense == "max" else c
+        outcome = session.minimize(q)
+        if outcome.status is Status.INFEASIBLE:
+            raise infeasible_error(self.model, outcome)
+        if outcome.status is Status.UNBOUNDED:
+            bound = np.inf if sense == "max" else -np.inf
+            return Answer(bound, bound, None, path, outcome.iterations, 0.0, 0.0)
+        if outcome.status is not Status.OPTIMAL or outcome.x is None:
+            return None
+        cert = self.certifier
+        # min q x >= -upper_bound(-q, y, z): the dual end of the interval
+        dual_end = float(cert.upper_bound(-q, outcome.dual_eq, outcome.dual_ineq))
+        try:
+            repaired = cert.repair(outcome.x)
+        except FneoptError:
+            return None
+        x = repaired.x
+        value = float(q @ x)  # attained: >= min q x
+        lo_q, hi_q = -dual_end, value
+        lower, upper = (-hi_q, -lo_q) if sense == "max" else (lo_q, hi_q)
+        return Answer(lower, upper, x, path, outcome.iterations, 0.0, repaired.residuals.max)
+
