@@ -33,6 +33,9 @@ costs O(rows x dim) anyway, which BLAS does well for a batch).
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +45,23 @@ from fneopt.errors import ModelError
 from fneopt.polytope import ReducedPolytope
 
 DIRECTIONS = ("coordinate", "random")
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def default_threads() -> int:
+    """CPU cores this process may run on (``os.sched_getaffinity``), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool(n: int) -> ThreadPoolExecutor:
+    """A process-wide pool of ``n`` threads for the compiled kernel (created once)."""
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="fneopt-walk")
+    return _POOLS[n]
+
 ENGINES = ("numba", "numpy")
 #: steps drawn per block of random numbers (bounds memory: block x chains x dim for random directions)
 BLOCK_STEPS = 4096
@@ -101,15 +121,20 @@ class HitAndRun:
     engine
         ``numba`` (compiled coordinate steps) or ``numpy`` (module docstring); random directions
         use numpy either way.
+    threads
+        Threads of the compiled engine: the chains are split into this many groups, each walked
+        by the (GIL-free) kernel in its own thread. Default :func:`default_threads`. The chains
+        do not depend on it (each chain's arithmetic and random numbers are its own).
     """
 
     def __init__(self, poly: ReducedPolytope, transform: np.ndarray | None = None, direction: str = "coordinate",
-                 refresh: int | None = None, engine: str = "numba"):
+                 refresh: int | None = None, engine: str = "numba", threads: int | None = None):
         if direction not in DIRECTIONS:
             raise ModelError(f"direction must be one of {', '.join(DIRECTIONS)}, got {direction!r}")
         if engine not in ENGINES:
             raise ModelError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
         self.engine = engine
+        self.threads = max(1, int(threads)) if threads else default_threads()
         self.poly = poly
         k = poly.dim
         if k == 0:
@@ -176,8 +201,11 @@ class HitAndRun:
             np.maximum(state.q, 0.0, out=state.q)
 
     # ------------------------------------------------------------------ walking
-    def run(self, state: WalkState, n_steps: int, record_every: int, rng: np.random.Generator) -> np.ndarray:
+    def run(self, state: WalkState, n_steps: int, record_every: int, rng: np.random.Generator,
+            callback: Callable[[int], None] | None = None) -> np.ndarray:
         """Advance every chain ``n_steps`` steps; record ``w`` after every ``record_every``-th step.
+
+        ``callback(steps_done)`` is called after every block of :data:`BLOCK_STEPS` steps (progress).
 
         Returns
         -------
@@ -209,22 +237,34 @@ class HitAndRun:
                 else:
                     rec = self._coordinate_block(state, u, done, record_every, out, rec)
                 done += block
+                if callback is not None:
+                    callback(done)
         self._recompute(state)
         return out
 
     def _compiled_block(self, state: WalkState, u: np.ndarray, done: int, record_every: int, out: np.ndarray,
                         rec: int) -> int:
-        """``len(u)`` coordinate steps of every chain in the compiled kernel."""
+        """``len(u)`` coordinate steps of every chain in the compiled kernel (chain groups in threads)."""
         from fneopt.sampling.kernels import UNBOUNDED, coordinate_block
 
         p = self.poly
-        status, rec = coordinate_block(state.w, state.s, state.y, self.Tt, self.D, self.E, p.G, p.h, p.xn0, p.Bn,
-                                       p.xt0, p.Bt, float(p.mu), u, state.steps, self.refresh, done, record_every,
-                                       out, rec)
-        if status == UNBOUNDED:
+        C = state.w.shape[0]
+        groups = min(self.threads, C)
+        cuts = np.linspace(0, C, groups + 1).round().astype(int)
+
+        def walk(a: int, b: int) -> tuple[int, int]:
+            return coordinate_block(state.w[a:b], state.s[a:b], state.y[a:b], self.Tt, self.D, self.E, p.G, p.h,
+                                    p.xn0, p.Bn, p.xt0, p.Bt, float(p.mu), np.ascontiguousarray(u[:, a:b]),
+                                    state.steps, self.refresh, done, record_every, out[a:b], rec)
+
+        if groups == 1:
+            results = [walk(0, C)]
+        else:
+            results = list(_pool(groups).map(walk, cuts[:-1], cuts[1:]))
+        if any(status == UNBOUNDED for status, _ in results):
             raise ModelError("a chain left every bound: the feasible set is unbounded in some direction")
         state.steps += u.shape[0]
-        return int(rec)
+        return int(results[0][1])
 
     def _coordinate_block(self, state: WalkState, u: np.ndarray, done: int, record_every: int, out: np.ndarray,
                           rec: int) -> int:

@@ -62,9 +62,98 @@ def _refresh(c, w, s, y, G, h, xn0, Bn, xt0, Bt):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _cone_chord(y, c, Ej, mu2, lo, hi):  # pragma: no cover - compiled
+    """Narrow ``[lo, hi]`` by every cone of chain ``c`` along the cone directions ``Ej`` (K, 3)."""
+    K = y.shape[1]
+    for kk in range(K):
+        e = Ej[kk, 0]
+        b1 = Ej[kk, 1]
+        b2 = Ej[kk, 2]
+        bb = b1 * b1 + b2 * b2
+        scale = bb + mu2 * e * e
+        if scale == 0.0:
+            continue
+        yn = y[c, kk, 0]
+        y1 = y[c, kk, 1]
+        y2 = y[c, kk, 2]
+        qa = bb - mu2 * e * e
+        qb = y1 * b1 + y2 * b2 - mu2 * yn * e
+        qc = y1 * y1 + y2 * y2 - mu2 * yn * yn
+        if qc > 0.0:
+            qc = 0.0
+        if abs(qa) <= 1e-12 * scale:
+            # along the surface: 2 qb t + qc <= 0 is linear
+            lo_c = -math.inf
+            hi_c = math.inf
+            if qb < 0.0:
+                lo_c = -qc / (2.0 * qb)
+            elif qb > 0.0:
+                hi_c = -qc / (2.0 * qb)
+        else:
+            disc = qb * qb - qa * qc
+            disc = math.sqrt(disc) if disc > 0.0 else 0.0
+            p = -(qb + disc) if qb >= 0.0 else -(qb - disc)
+            r1 = p / qa
+            r2 = qc / p if p != 0.0 else 0.0
+            small = r1 if r1 < r2 else r2
+            big = r2 if r1 < r2 else r1
+            if qa < 0.0:  # the direction points into the double cone
+                if e > 0.0:
+                    lo_c = big
+                    hi_c = math.inf
+                else:
+                    lo_c = -math.inf
+                    hi_c = small
+            else:
+                lo_c = small
+                hi_c = big
+        # never across the apex: x_n + t e >= 0
+        if e > 0.0:
+            tn = -yn / e
+            if tn > lo_c:
+                lo_c = tn
+        elif e < 0.0:
+            tn = -yn / e
+            if tn < hi_c:
+                hi_c = tn
+        if lo_c > lo:
+            lo = lo_c
+        if hi_c < hi:
+            hi = hi_c
+    return lo, hi
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _linear_chord(Dj, sc, buf):  # pragma: no cover - compiled
+    """``(hi, lo)`` of the linear rows: ``1 / max_i q_i`` and ``1 / min_i q_i``, ``q_i = D_ji / s_i``.
+
+    The divisions go to ``buf`` in their own loop, which compiles to packed (SIMD) divisions
+    (``error_model="numpy"``: no zero-division check per element); the reduction ignores NaN
+    (``0 / 0``: a row that neither bounds nor moves).
+    """
+    m = Dj.shape[0]
+    for i in range(m):
+        buf[i] = Dj[i] / sc[i]
+    qmax = _TINY
+    qmin = -_TINY
+    for i in range(m):
+        q = buf[i]
+        qmax = q if q > qmax else qmax
+        qmin = q if q < qmin else qmin
+    hi = 1.0 / qmax if qmax > _TINY else math.inf
+    lo = 1.0 / qmin if qmin < -_TINY else -math.inf
+    return hi, lo
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def coordinate_block(w, s, y, Tt, D, E, G, h, xn0, Bn, xt0, Bt, mu, u, steps, refresh, done, record_every,
                      out, rec):  # pragma: no cover - compiled
     """``u.shape[0]`` coordinate steps of every chain, in place; returns ``(status, rec)``.
+
+    Steps are the outer loop and chains the inner one: the axis data of a step (``D_j``, ``T e_j``,
+    the cone directions) is read once from memory for the whole batch, which matters once
+    ``D`` (rows x dim) no longer fits in cache. Each chain's arithmetic is the same as a chain
+    walked alone (its own random numbers ``u[:, c]``, refreshes at the same step counts).
 
     Parameters
     ----------
@@ -90,110 +179,49 @@ def coordinate_block(w, s, y, Tt, D, E, G, h, xn0, Bn, xt0, Bt, mu, u, steps, re
     n_rec = out.shape[1]
     mu2 = mu * mu
     block = u.shape[0]
-    rec_end = rec
-    for c in range(C):
-        r = rec
-        sc = s[c]
-        wc = w[c]
-        # counters instead of three integer modulos per step
-        j = steps % k
-        since_refresh = steps % refresh
-        since_record = done % record_every
-        for b in range(block):
-            Dj = D[j]
-            # q_i = D_ji / s_i: the upper end is 1 / max_i q_i (rows with D_ji > 0), the lower 1 / min_i q_i;
-            # branch-free selects so that the loop vectorises (the divisions dominate a step)
-            qmax = _TINY
-            qmin = -_TINY
-            for i in range(m):
-                q = Dj[i] / sc[i]
-                qmax = q if q > qmax else qmax
-                qmin = q if q < qmin else qmin
-            hi = 1.0 / qmax if qmax > _TINY else math.inf
-            lo = 1.0 / qmin if qmin < -_TINY else -math.inf
-            for kk in range(K):
-                e = E[j, kk, 0]
-                b1 = E[j, kk, 1]
-                b2 = E[j, kk, 2]
-                bb = b1 * b1 + b2 * b2
-                scale = bb + mu2 * e * e
-                if scale == 0.0:
-                    continue
-                yn = y[c, kk, 0]
-                y1 = y[c, kk, 1]
-                y2 = y[c, kk, 2]
-                qa = bb - mu2 * e * e
-                qb = y1 * b1 + y2 * b2 - mu2 * yn * e
-                qc = y1 * y1 + y2 * y2 - mu2 * yn * yn
-                if qc > 0.0:
-                    qc = 0.0
-                if abs(qa) <= 1e-12 * scale:
-                    # along the surface: 2 qb t + qc <= 0 is linear
-                    lo_c = -math.inf
-                    hi_c = math.inf
-                    if qb < 0.0:
-                        lo_c = -qc / (2.0 * qb)
-                    elif qb > 0.0:
-                        hi_c = -qc / (2.0 * qb)
-                else:
-                    disc = qb * qb - qa * qc
-                    disc = math.sqrt(disc) if disc > 0.0 else 0.0
-                    p = -(qb + disc) if qb >= 0.0 else -(qb - disc)
-                    r1 = p / qa
-                    r2 = qc / p if p != 0.0 else 0.0
-                    small = r1 if r1 < r2 else r2
-                    big = r2 if r1 < r2 else r1
-                    if qa < 0.0:  # the direction points into the double cone
-                        if e > 0.0:
-                            lo_c = big
-                            hi_c = math.inf
-                        else:
-                            lo_c = -math.inf
-                            hi_c = small
-                    else:
-                        lo_c = small
-                        hi_c = big
-                # never across the apex: x_n + t e >= 0
-                if e > 0.0:
-                    tn = -yn / e
-                    if tn > lo_c:
-                        lo_c = tn
-                elif e < 0.0:
-                    tn = -yn / e
-                    if tn < hi_c:
-                        hi_c = tn
-                if lo_c > lo:
-                    lo = lo_c
-                if hi_c < hi:
-                    hi = hi_c
+    # counters instead of three integer modulos per step
+    j = steps % k
+    since_refresh = steps % refresh
+    since_record = done % record_every
+    buf = np.empty(m)
+    for b in range(block):
+        Dj = D[j]
+        Tj = Tt[j]
+        Ej = E[j]
+        for c in range(C):
+            sc = s[c]
+            wc = w[c]
+            hi, lo = _linear_chord(Dj, sc, buf)
+            if K:
+                lo, hi = _cone_chord(y, c, Ej, mu2, lo, hi)
             if hi == math.inf or lo == -math.inf:
                 return UNBOUNDED, rec
             t = lo + (hi - lo) * u[b, c]
-            Tj = Tt[j]
             for d in range(k):
                 wc[d] += t * Tj[d]
             for i in range(m):
                 sc[i] -= t * Dj[i]
             for kk in range(K):
-                y[c, kk, 0] += t * E[j, kk, 0]
-                y[c, kk, 1] += t * E[j, kk, 1]
-                y[c, kk, 2] += t * E[j, kk, 2]
-            j += 1
-            if j == k:
-                j = 0
-            since_refresh += 1
-            if since_refresh == refresh:
-                since_refresh = 0
+                y[c, kk, 0] += t * Ej[kk, 0]
+                y[c, kk, 1] += t * Ej[kk, 1]
+                y[c, kk, 2] += t * Ej[kk, 2]
+        j += 1
+        if j == k:
+            j = 0
+        since_refresh += 1
+        if since_refresh == refresh:
+            since_refresh = 0
+            for c in range(C):
                 _refresh(c, w, s, y, G, h, xn0, Bn, xt0, Bt)
-            since_record += 1
-            if since_record == record_every:
-                since_record = 0
-                if r < n_rec:
+        since_record += 1
+        if since_record == record_every:
+            since_record = 0
+            if rec < n_rec:
+                for c in range(C):
                     for d in range(k):
-                        out[c, r, d] = wc[d]
-                    r += 1
-        rec_end = r
-    return OK, rec_end
+                        out[c, rec, d] = w[c, d]
+                rec += 1
+    return OK, rec
 
 
 def warm_up() -> float:

@@ -7,12 +7,23 @@ Pipeline: reduce to the affine hull (:mod:`fneopt.polytope`), Chebyshev centre
 diagnostics (:mod:`~fneopt.sampling.diagnostics`) with a :class:`MixingWarning` when the chains
 have not mixed. The measure is uniform in the scaled variables ``x = f / force_scale`` on the
 hull, i.e. uniform in the forces: every valid force network has equal weight.
+
+Start-up costs are timed and reported (:attr:`SampleResult.timings`). ``rounding="auto"`` (the
+default) uses the Dikin rounding unless its predicted cost exceeds half the predicted run
+(:func:`rounding_pays`): on a 300-disk jammed packing (dimension 79) it costs ~5 ms and gives
+~9x the ESS per step of the unrounded walk, at dimension ~1000 its dense Newton steps cost
+minutes. With ``ess=N`` the run grows in rounds until every variable's bulk ESS reaches ``N``
+and its R-hat is below ``rhat_limit``; recorded draws whose autocorrelation time exceeds
+:data:`THIN_AT` draws are thinned on the way (keeping the most recent), so the diagnostics and
+the output stay proportional to the ESS asked for, not to the steps walked.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -21,12 +32,26 @@ from fneopt.center import ChebyshevCenter, chebyshev_center, forces_in_input_ord
 from fneopt.errors import ModelError
 from fneopt.model import ForceModel
 from fneopt.polytope import ReducedPolytope, Target, reduce
-from fneopt.sampling.diagnostics import RHAT_LIMIT, Diagnostics, check_mixing, diagnose
+from fneopt.sampling.diagnostics import ESS_PER_CHAIN, RHAT_LIMIT, Diagnostics, check_mixing, ess_bulk_and_rhat
 from fneopt.sampling.hit_and_run import DIRECTIONS, ENGINES, HitAndRun
 from fneopt.sampling.rounding import Rounding, covariance_rounding, dikin_rounding
 from fneopt.solve import SolverOptions
 
-ROUNDINGS = ("dikin", "covariance", "none")
+ROUNDINGS = ("auto", "dikin", "covariance", "none")
+#: Newton iterations assumed by the cost model of the Dikin rounding (10-40 measured)
+NEWTON_ITERATIONS = 30
+#: with ``ess=N``: assumed steps per effective sample per dimension before any is measured
+STEPS_PER_ESS = 50
+#: with ``ess=N``: thin the recorded draws once their autocorrelation time exceeds this (draws)
+THIN_AT = 4.0
+#: with ``ess=N``: largest growth of the run per round
+MAX_GROWTH = 4.0
+#: with ``ess=N``: default cap on recorded draws (all chains, at the base thinning)
+MAX_SAMPLES = 2_000_000
+#: rows (draws) per block when forces are computed from the reduced coordinates
+_ROW_BLOCK = 4096
+#: variables per block of the diagnostics
+_VAR_BLOCK = 2048
 
 
 @dataclass(frozen=True, eq=False)
@@ -35,9 +60,10 @@ class SampleResult:
 
     Attributes
     ----------
-    x
-        Scaled variables of every draw, shape (rows, n_vars), in the target's layout. Rows hold
-        chain 0's draws in draw order, then chain 1's, and so on.
+    w
+        Hull coordinates of every draw, shape (rows, dim); rows hold chain 0's draws in draw
+        order, then chain 1's, and so on. :attr:`x` (full space) and :meth:`fn` are computed from
+        them on demand.
     chain
         Chain id of each row, shape (rows,).
     diagnostics
@@ -45,7 +71,7 @@ class SampleResult:
     center
         The Chebyshev centre the chains started from (when they did).
     rounding
-        The rounding transform found by the pilots (None without rounding).
+        The rounding transform (None without rounding).
     poly
         The reduced set that was sampled.
     thin
@@ -55,12 +81,20 @@ class SampleResult:
     direction
         ``coordinate`` or ``random``.
     seconds
-        Wall time of the whole run: hull, centre, pilots, sampling and diagnostics.
+        Wall time of the whole run: hull, centre, rounding, sampling and diagnostics.
     model
         The force model, if the target was one (for :meth:`fn` and :meth:`ft`).
+    timings
+        Seconds per stage: ``reduce``, ``centre``, ``rounding``, ``sampling``, ``diagnostics``.
+    steps
+        Hit-and-run steps per chain after burn-in.
+    ess_target
+        The ``ess`` the run was asked for (None: a fixed number of samples).
+    rounding_choice
+        How the rounding was chosen: the option, and for ``auto`` the predicted costs.
     """
 
-    x: np.ndarray
+    w: np.ndarray
     chain: np.ndarray
     diagnostics: Diagnostics
     center: ChebyshevCenter | None
@@ -71,10 +105,28 @@ class SampleResult:
     direction: str
     seconds: float
     model: ForceModel | None
+    timings: dict[str, float] = field(default_factory=dict)
+    steps: int = 0
+    ess_target: float | None = None
+    rounding_choice: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n_chains(self) -> int:
         return int(self.chain.max()) + 1 if self.chain.size else 0
+
+    @cached_property
+    def x(self) -> np.ndarray:
+        """Scaled full-space variables of every draw, (rows, n_vars), in the target's layout."""
+        return self.poly.to_full(self.w)
+
+    def columns(self, index: np.ndarray, dtype: type = np.float64) -> np.ndarray:
+        """Scaled variables ``index`` of every draw, (rows, len(index)), computed in row blocks."""
+        index = np.asarray(index, dtype=np.int64)
+        out = np.empty((self.w.shape[0], index.size), dtype=dtype)
+        x0, B = self.poly.x0[index], self.poly.basis[index]
+        for a in range(0, self.w.shape[0], _ROW_BLOCK):
+            out[a:a + _ROW_BLOCK] = x0 + self.w[a:a + _ROW_BLOCK] @ B.T
+        return out
 
     def draws(self) -> np.ndarray:
         """Draws as (chains, draws, n_vars), cut to the common chain length."""
@@ -93,34 +145,55 @@ class SampleResult:
             raise ModelError("tangential forces need a force model; this run sampled a plain set")
         return forces_in_input_order(self.model, self.x)[1]
 
+    def load_bearing_forces(self, dtype: type = np.float32) -> tuple[np.ndarray, np.ndarray | None]:
+        """``fn`` (rows, M) and ``ft`` (rows, M, d - 1) or None of the model's (load-bearing) contacts.
+
+        Force units, in the model's contact order (input ids: ``model.network.contact_id``),
+        computed block-wise from :attr:`w` without forming :attr:`x`.
+        """
+        if self.model is None:
+            raise ModelError("forces need a force model; this run sampled a plain set")
+        m, nt, scale = self.model.n_contacts, self.model.n_tangential, self.model.force_scale
+        fn = self.columns(np.arange(m), np.float64)
+        fn *= scale
+        if not nt:
+            return fn.astype(dtype, copy=False), None
+        ft = self.columns(np.arange(m, (nt + 1) * m), np.float64) * scale
+        ft = ft.reshape(-1, nt, m).transpose(0, 2, 1)
+        return fn.astype(dtype, copy=False), np.ascontiguousarray(ft, dtype=dtype)
+
     def max_violation(self) -> dict[str, float]:
         """Worst constraint residuals over every draw, scaled variables (absolute)."""
         form = self.poly.form
-        eq = np.abs(form.A_eq @ self.x.T - form.b_eq[:, None])
-        lin = form.G @ self.x.T - form.h[:, None]
-        out = {"equality": float(eq.max(initial=0.0)), "inequality": float(max(0.0, lin.max(initial=0.0)))}
-        cone = 0.0
-        if form.n_cones:
-            xt = np.linalg.norm(self.x[:, form.cone_tangent], axis=2)
-            cone = float(max(0.0, np.max(xt - form.mu * self.x[:, form.cone_normal], initial=0.0)))
-        out["cone"] = cone
-        return out
+        eq = lin = cone = 0.0
+        for a in range(0, self.w.shape[0], _ROW_BLOCK):
+            x = self.poly.to_full(self.w[a:a + _ROW_BLOCK])
+            eq = max(eq, float(np.abs(form.A_eq @ x.T - form.b_eq[:, None]).max(initial=0.0)))
+            lin = max(lin, float((form.G @ x.T - form.h[:, None]).max(initial=0.0)))
+            if form.n_cones:
+                xt = np.linalg.norm(x[:, form.cone_tangent], axis=2)
+                cone = max(cone, float(np.max(xt - form.mu * x[:, form.cone_normal], initial=0.0)))
+        return {"equality": eq, "inequality": lin, "cone": cone}
 
     def summary(self) -> dict[str, Any]:
         d = self.diagnostics
         out: dict[str, Any] = {
-            "rows": int(self.x.shape[0]),
+            "rows": int(self.w.shape[0]),
             "chains": self.n_chains,
             "dimension": self.poly.dim,
             "thin": self.thin,
             "burn_in": self.burn_in,
+            "steps_per_chain": self.steps,
             "direction": self.direction,
             "rounding": None if self.rounding is None else {
                 "rounds": self.rounding.rounds, "condition_w": self.rounding.condition_w,
                 "condition_z": self.rounding.condition_z, "pilot_steps": self.rounding.steps},
+            "rounding_choice": self.rounding_choice,
+            "ess_target": self.ess_target,
             **d.as_dict(),
             "ess_per_second": d.min_ess / self.seconds if self.seconds > 0 else float("nan"),
             "seconds": self.seconds,
+            "timings": dict(self.timings),
             "max_violation": self.max_violation(),
         }
         if self.center is not None:
@@ -128,16 +201,32 @@ class SampleResult:
         return out
 
 
+def rounding_pays(poly: ReducedPolytope, run_steps: float) -> tuple[bool, dict[str, float]]:
+    """Whether the Dikin rounding is predicted to cost less than half of a run of ``run_steps`` steps.
+
+    Flop model (deterministic, so the choice does not depend on the machine's load): the rounding
+    is :data:`NEWTON_ITERATIONS` barrier Hessians and solves, ``rows dim^2 + dim^3 / 3`` each; the
+    run, ``run_steps`` coordinate steps (all chains) of ``rows`` divisions and updates each. The
+    unrounded walk needs about as many more steps as the rounding saves (9x on a jammed 300-disk
+    packing, never less than 2x on the packings tried), hence the factor one half.
+    """
+    m, k = poly.G.shape[0] + 3 * len(poly.cones), poly.dim
+    cost_round = NEWTON_ITERATIONS * (m * k * k + k ** 3 / 3.0)
+    cost_run = float(run_steps) * max(m, 1)
+    return cost_round <= 0.5 * cost_run, {"predicted_rounding_flops": float(cost_round),
+                                          "predicted_run_flops": cost_run}
+
+
 def sample(
     target: Target,
-    n_samples: int,
+    n_samples: int | None = None,
     *,
     seed: int | np.random.Generator,
     chains: int = 4,
     thin: int | None = None,
     burn_in: int | None = None,
     direction: str = "coordinate",
-    rounding: str = "dikin",
+    rounding: str = "auto",
     start: np.ndarray | None = None,
     solver: str = "auto",
     options: SolverOptions | None = None,
@@ -146,8 +235,12 @@ def sample(
     rhat_limit: float = RHAT_LIMIT,
     ess_limit: float | None = None,
     engine: str = "numba",
+    ess: float | None = None,
+    max_samples: int | None = None,
+    threads: int | None = None,
+    progress: Callable[[float, str], None] | None = None,
 ) -> SampleResult:
-    """Draw ``n_samples`` uniform samples of a force model or a plain conic set.
+    """Draw uniform samples of a force model or a plain conic set.
 
     Parameters
     ----------
@@ -155,20 +248,24 @@ def sample(
         :class:`~fneopt.model.ForceModel` or :class:`~fneopt.solve.ConicProblem` (bounded).
     n_samples
         Total number of recorded draws over all chains (chain lengths differ by at most one).
+        Required unless ``ess`` is given.
     seed
-        Integer seed or a numpy Generator; the run is reproducible given it and the options.
+        Integer seed or a numpy Generator; the run is reproducible given it and the options
+        (not on ``threads``).
     chains
-        Independent chains, run as one vectorised batch.
+        Independent chains, run as one batch.
     thin
-        Steps per recorded draw (default ``dim``: one sweep of coordinate directions).
+        Steps per recorded draw (default ``dim``: one sweep of coordinate directions); with
+        ``ess`` the starting value, grown by the thinning of the draws (module docstring).
     burn_in
         Steps per chain discarded before recording (after any rounding pilots); default: a
         tenth of the run, at least 10 sweeps (``10 dim`` steps).
     direction
         ``coordinate`` (axes of the rounded coordinates, cyclic) or ``random``.
     rounding
-        ``dikin`` (the barrier's Dikin ellipsoid at the analytic centre), ``covariance`` (Dikin,
-        then refined by the covariance of pilot runs, which also serve as burn-in) or ``none``
+        ``auto`` (``dikin`` when :func:`rounding_pays`, else ``none``), ``dikin`` (the barrier's
+        Dikin ellipsoid at the analytic centre), ``covariance`` (Dikin, then refined by the
+        covariance of pilot runs, which also serve as burn-in) or ``none``
         (:mod:`~fneopt.sampling.rounding`).
     start
         Start points, full-space scaled variables, shape (chains, n_vars) or (n_vars,), strictly
@@ -176,13 +273,25 @@ def sample(
     solver, options
         For the hull (implicit equalities) and the centre.
     reduced
-        A precomputed :func:`fneopt.polytope.reduce` of ``target``.
+        A precomputed :func:`~fneopt.polytope.reduce` of ``target``.
     warn
         Emit a :class:`~fneopt.sampling.diagnostics.MixingWarning` when R-hat exceeds
-        ``rhat_limit`` or the smallest bulk ESS is below ``ess_limit`` (default 100 per chain).
+        ``rhat_limit`` or the smallest bulk ESS is below ``ess_limit`` (default 100 per chain;
+        ``ess`` when given).
     engine
         ``numba`` (compiled coordinate steps, the default) or ``numpy`` (the vectorised reference);
         see :mod:`~fneopt.sampling.hit_and_run`. Both sample the same chain up to rounding.
+    ess
+        Run until every variable's bulk ESS is at least this and every R-hat below
+        ``rhat_limit`` (or ``max_samples`` is reached, with a warning).
+    max_samples
+        With ``ess``: cap on the draws (all chains) at the starting thinning; default
+        :data:`MAX_SAMPLES`.
+    threads
+        Threads of the compiled engine (default: the cores this process may use).
+    progress
+        ``progress(fraction, text)``, called as the run advances (fraction of the planned steps,
+        or with ``ess`` of the ESS asked for).
 
     Raises
     ------
@@ -192,19 +301,26 @@ def sample(
         The set is empty.
     """
     t0 = time.perf_counter()
+    timings: dict[str, float] = {}
     if rounding not in ROUNDINGS:
         raise ModelError(f"rounding must be one of {', '.join(ROUNDINGS)}, got {rounding!r}")
     if direction not in DIRECTIONS:
         raise ModelError(f"direction must be one of {', '.join(DIRECTIONS)}, got {direction!r}")
     if engine not in ENGINES:
         raise ModelError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
-    if int(n_samples) < 1 or int(chains) < 1:
-        raise ModelError(f"need n_samples >= 1 and chains >= 1, got {n_samples} and {chains}")
+    if ess is None and (n_samples is None or int(n_samples) < 1):
+        raise ModelError(f"need n_samples >= 1 (or an ess target), got {n_samples}")
+    if ess is not None and not float(ess) > 0:
+        raise ModelError(f"ess must be positive, got {ess}")
+    if int(chains) < 1:
+        raise ModelError(f"need chains >= 1, got {chains}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     poly = reduced if reduced is not None else reduce(target, solver, options)
+    timings["reduce"] = time.perf_counter() - t0
     k = poly.dim
     if k == 0:
         raise ModelError("the feasible set is a single point (dimension 0): there is nothing to sample")
+    t = time.perf_counter()
     center = None
     if start is None:
         center = chebyshev_center(target, solver=solver, options=options, reduced=poly)
@@ -218,33 +334,129 @@ def sample(
         if x_start.shape != (chains, poly.n_vars):
             raise ModelError(f"start must have shape ({chains}, {poly.n_vars}), got {x_start.shape}")
         w_start = poly.to_reduced(x_start)
+    timings["centre"] = time.perf_counter() - t
     thin = int(thin) if thin else k
     if thin < 1:
         raise ModelError(f"thin must be >= 1, got {thin}")
-    per_chain = -(-int(n_samples) // chains)
+    if ess is None:
+        per_chain = -(-int(n_samples) // chains)
+        planned = per_chain * thin
+    else:
+        per_chain = max(int(np.ceil(2.0 * float(ess) / chains)), 50)
+        planned = int(float(ess) / chains * STEPS_PER_ESS * k)
     if burn_in is None:
-        burn_in = max(per_chain * thin // 10, 10 * k)
+        burn_in = max(planned // 10, 10 * k)
 
-    state = HitAndRun(poly, None, direction, engine=engine).start(w_start)
+    t = time.perf_counter()
+    choice: dict[str, Any] = {"option": rounding}
+    if rounding == "auto":
+        pays, costs = rounding_pays(poly, chains * (planned + burn_in))
+        choice.update(costs, chosen="dikin" if pays else "none")
+        rounding = "dikin" if pays else "none"
+    state = HitAndRun(poly, None, direction, engine=engine, threads=threads).start(w_start)
     rnd = None
     if rounding in ("dikin", "covariance"):
         rnd = dikin_rounding(poly, w_start[0])
     if rounding == "covariance":
         rnd, state = covariance_rounding(poly, state, rng, transform=rnd.transform,
-                                         max_steps=max(per_chain * thin // 5, 20 * k), engine=engine)
-    walker = HitAndRun(poly, None if rnd is None else rnd.transform, direction, engine=engine)
+                                         max_steps=max(planned // 5, 20 * k), engine=engine)
+    timings["rounding"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    walker = HitAndRun(poly, None if rnd is None else rnd.transform, direction, engine=engine, threads=threads)
     state = walker.start(state.w)
     if burn_in:
         walker.run(state, int(burn_in), int(burn_in) + 1, rng)
-    w = walker.run(state, per_chain * thin, thin, rng)            # (chains, per_chain, k)
-    lengths = [per_chain - (1 if c >= chains - (per_chain * chains - int(n_samples)) else 0) for c in range(chains)]
-    x_all = poly.to_full(w)
-    x = np.concatenate([x_all[c, :lengths[c]] for c in range(chains)])
+    diag_seconds = 0.0
+    if ess is None:
+        total = per_chain * thin
+
+        def tick(done: int) -> None:
+            if progress is not None:
+                progress(done / total, f"{done}/{total} steps per chain")
+
+        w = walker.run(state, total, thin, rng, callback=tick)            # (chains, per_chain, k)
+        steps = total
+        timings["sampling"] = time.perf_counter() - t
+        lengths = [per_chain - (1 if c >= chains - (per_chain * chains - int(n_samples)) else 0)
+                   for c in range(chains)]
+        td = time.perf_counter()
+        diag = _diagnose(poly, w[:, :min(lengths)], rhat_limit, ess_limit)
+        diag_seconds = time.perf_counter() - td
+    else:
+        w, thin, steps, diag, diag_seconds = _run_to_ess(poly, walker, state, rng, float(ess), per_chain, thin,
+                                                        max_samples or MAX_SAMPLES, rhat_limit, progress)
+        lengths = [w.shape[1]] * chains
+        timings["sampling"] = time.perf_counter() - t - diag_seconds
+    timings["diagnostics"] = diag_seconds
+    w_rows = np.concatenate([w[c, :lengths[c]] for c in range(chains)])
     chain = np.concatenate([np.full(lengths[c], c, dtype=np.int64) for c in range(chains)])
-    common = min(lengths)
-    diag = diagnose(x_all[:, :common], rhat_limit=rhat_limit, ess_limit=ess_limit)
     if warn:
         check_mixing(diag, stacklevel=2)
-    return SampleResult(x=x, chain=chain, diagnostics=diag, center=center, rounding=rnd, poly=poly, thin=thin,
+    return SampleResult(w=w_rows, chain=chain, diagnostics=diag, center=center, rounding=rnd, poly=poly, thin=thin,
                         burn_in=int(burn_in), direction=direction, seconds=time.perf_counter() - t0,
-                        model=target if isinstance(target, ForceModel) else None)
+                        model=target if isinstance(target, ForceModel) else None, timings=timings, steps=int(steps),
+                        ess_target=None if ess is None else float(ess), rounding_choice=choice)
+
+
+def _run_to_ess(poly: ReducedPolytope, walker: HitAndRun, state, rng: np.random.Generator, target: float,
+                per_chain: int, thin: int, max_samples: int, rhat_limit: float,
+                progress: Callable[[float, str], None] | None
+                ) -> tuple[np.ndarray, int, int, Diagnostics, float]:
+    """Grow the run in rounds until min bulk ESS >= ``target`` and max R-hat < ``rhat_limit``.
+
+    Returns the draws (chains, draws, dim), the final thinning, steps per chain, the diagnostics
+    and the seconds spent in them.
+    """
+    chains = state.w.shape[0]
+    base_thin = thin
+    max_steps = max(int(max_samples) // chains, 1) * base_thin
+    w = np.empty((chains, 0, poly.dim))
+    steps = 0
+    diag_seconds = 0.0
+    new = per_chain
+    while True:
+        n_steps = min(new * thin, max_steps - steps)
+        n_steps -= n_steps % thin
+        if n_steps <= 0:
+            break
+        w = np.concatenate([w, walker.run(state, n_steps, thin, rng)], axis=1)
+        steps += n_steps
+        td = time.perf_counter()
+        diag = _diagnose(poly, w, rhat_limit, target)
+        diag_seconds += time.perf_counter() - td
+        min_ess = diag.min_ess if np.isfinite(diag.min_ess) else 0.0
+        if progress is not None:
+            progress(min(min_ess / target, 1.0), f"min ESS {min_ess:.0f}/{target:g}, max R-hat {diag.max_rhat:.4f}")
+        if min_ess >= target and diag.max_rhat < rhat_limit:
+            return w, thin, steps, diag, diag_seconds
+        n = w.shape[1]
+        tau = chains * n / max(min_ess, 1.0)                  # autocorrelation time, in draws
+        if tau > THIN_AT:
+            f = int(tau // (THIN_AT / 2))
+            w = np.ascontiguousarray(w[:, (n - 1) % f::f])   # keep the newest draw: equal spacing goes on
+            thin *= f
+        growth = min(max(target / max(min_ess, 1.0) * 1.2, 1.25), MAX_GROWTH)
+        new = max(int(np.ceil(w.shape[1] * (growth - 1.0))), 4)
+    td = time.perf_counter()
+    diag = _diagnose(poly, w, rhat_limit, target)              # of the draws as kept
+    diag_seconds += time.perf_counter() - td
+    if progress is not None:
+        progress(1.0, "stopped at max_samples")
+    return w, thin, steps, diag, diag_seconds
+
+
+def _diagnose(poly: ReducedPolytope, w: np.ndarray, rhat_limit: float, ess_limit: float | None) -> Diagnostics:
+    """Bulk ESS and R-hat of every full-space variable of draws ``w`` (chains, draws, dim), in blocks."""
+    n = poly.n_vars
+    ess = np.full(n, np.nan)
+    r = np.full(n, np.nan)
+    for a in range(0, n, _VAR_BLOCK):
+        idx = slice(a, min(a + _VAR_BLOCK, n))
+        ess[idx], r[idx] = ess_bulk_and_rhat(poly.x0[idx] + w @ poly.basis[idx].T)
+    limit = float(ESS_PER_CHAIN * w.shape[0] if ess_limit is None else ess_limit)
+    live = np.isfinite(ess) & np.isfinite(r)
+    min_ess = float(np.min(ess[live])) if live.any() else float("nan")
+    max_rhat = float(np.max(r[live])) if live.any() else float("nan")
+    mixed = bool(live.any() and max_rhat <= rhat_limit and min_ess >= limit)
+    return Diagnostics(ess, r, min_ess, max_rhat, int(w.shape[0]), int(w.shape[1]), mixed, float(rhat_limit), limit)
