@@ -25,12 +25,18 @@ Stress: ``"free"`` imposes balance only; ``"measured"`` also the stress of the m
 ``sum_c f_c (x) (arm_i n_c [i free] + arm_j n_c [j free])`` over the contacts, divided by the area of
 the bounding box of the free grains).
 
+The per-grain answer to "how far from mechanical equilibrium is my measurement?" is
+:func:`grain_imbalance` (net force and torque on every free grain relative to <fn>, torques
+divided by the grain radius) with its map :func:`plot_imbalance` (``fneopt check --per-grain
+--plot``).
+
 Units: forces in the network's units; ``sigma_n``, ``sigma_t`` in force units.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -443,8 +449,9 @@ def infer_forces(
         # the optimum on an 80-disk packing): the active-set polish lands on it when it can prove it
         better = polish(model, weights, target, x, S, s)
         objective = lambda z: float(np.sum(weights * (z - target) ** 2))  # noqa: E731
-        if better is not None and _worst(model, better, S, s) <= BALANCE_TOL and \
-                objective(better) <= objective(x) * (1 + 1e-12) + 1e-12:
+        # an infeasible x may undercut the optimum's objective: compare objectives only against a verified x
+        if better is not None and _worst(model, better, S, s) <= BALANCE_TOL and (
+                _worst(model, x, S, s) > BALANCE_TOL or objective(better) <= objective(x) * (1 + 1e-12) + 1e-12):
             x, polished = better, "active-set"
     worst = _worst(model, x, S, s)
     if worst > BALANCE_TOL:
@@ -557,3 +564,118 @@ def _result(network, model, x, S, s, fn_all, ft_all, kept, counts, sn, st, mean_
         at_zero=int(at_zero[kept].sum()), at_coulomb=int(at_lim.sum()), backend=fit.backend,
         status=fit.status.value, raw_status=fit.raw, iterations=fit.iterations, seconds=fit.seconds,
         polished=polished, mu=model.mu, sigma_n=uniq_sn, sigma_t=uniq_st, stress=stress, x=x)
+
+
+# ==================================================================================== per-grain imbalance
+def grain_imbalance(net: Network, forces: np.ndarray | None = None) -> pd.DataFrame:
+    """Net force and torque on every grain from the recorded (or given) contact forces.
+
+    Parameters
+    ----------
+    net
+        The network (2D or 3D).
+    forces
+        Force that i exerts on j per contact, shape (M, d); default ``net.recorded_force``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Indexed by ``grain`` id: ``x, y`` (centre), ``radius``, ``fixed``, ``contacts``,
+        ``force_x, force_y[, force_z]`` (net force, force units), ``force`` (|F| / <fn>),
+        ``torque`` (|T| / (radius <fn>)); NaN force and torque for fixed grains. ``<fn>`` is
+        the mean normal force of the contacts (``DataFrame.attrs["mean_normal_force"]``).
+
+    Raises
+    ------
+    ModelError
+        No forces, or a mean normal force <= 0.
+    """
+    f = net.recorded_force if forces is None else np.asarray(forces, dtype=float)
+    if f is None:
+        raise ModelError(f"{net.source}: the network has no recorded contact forces (contacts.force)")
+    if f.shape != (net.n_contacts, net.dim):
+        raise ModelError(f"forces must have shape {(net.n_contacts, net.dim)}, got {f.shape}")
+    fn = np.einsum("md,md->m", f, net.normal)
+    mean_fn = float(np.mean(fn)) if fn.size else 0.0
+    if not mean_fn > 0:
+        raise ModelError(f"{net.source}: the mean normal force is {mean_fn:g}; nothing to compare with")
+    total = net.load.astype(float).copy()
+    np.add.at(total, net.j, f)
+    np.add.at(total, net.i, -f)
+    n = net.normal
+    cross = n[:, 0] * f[:, 1] - n[:, 1] * f[:, 0] if net.dim == 2 else np.cross(n, f)
+    torque = np.zeros((net.n_grains,) + cross.shape[1:])
+    shape = (-1,) + (1,) * (cross.ndim - 1)
+    np.add.at(torque, net.i, -net.arm_i.reshape(shape) * cross)
+    np.add.at(torque, net.j, -net.arm_j.reshape(shape) * cross)
+    t_mag = np.abs(torque) if torque.ndim == 1 else np.linalg.norm(torque, axis=1)
+    axes = "xyzw"[:net.dim]
+    data: dict[str, Any] = {a: net.position[:, k] for k, a in enumerate(axes[:2])}
+    data.update(radius=net.radius, fixed=net.fixed, contacts=net.contacts_per_grain())
+    for k, a in enumerate(axes):
+        data[f"force_{a}"] = np.where(net.fixed, np.nan, total[:, k])
+    data["force"] = np.where(net.fixed, np.nan, np.linalg.norm(total, axis=1) / mean_fn)
+    data["torque"] = np.where(net.fixed, np.nan, t_mag / (net.radius * mean_fn))
+    table = pd.DataFrame(data, index=pd.Index(net.grain_id, name="grain"))
+    table.attrs["mean_normal_force"] = mean_fn
+    return table
+
+
+def plot_imbalance(net: Network, table: pd.DataFrame, path: str | os.PathLike[str] | None = None,
+                   title: str | None = None) -> Any:
+    """Map of the per-grain imbalance over a 2D packing: force (left) and torque (right) as disk colours.
+
+    Returns the matplotlib Figure (drawn with the Agg canvas); writes it to ``path`` if given.
+    """
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.collections import PatchCollection
+        from matplotlib.figure import Figure
+        from matplotlib.patches import Circle
+    except ImportError:
+        raise ModelError("plots need matplotlib: pip install 'fneopt[plot]'") from None
+    if net.dim != 2:
+        raise ModelError("the imbalance map is drawn for 2D packings")
+    fig = Figure(figsize=(11, 5))
+    FigureCanvasAgg(fig)
+    free = ~table["fixed"].to_numpy()
+    for ax, column, label in zip(fig.subplots(1, 2), ("force", "torque"), ("|net force| / <fn>",
+                                                                          "|net torque| / (R <fn>)")):
+        circles = [Circle((x, y), r) for x, y, r in zip(table["x"][free], table["y"][free], table["radius"][free])]
+        coll = PatchCollection(circles, cmap="viridis", edgecolor="none")
+        coll.set_array(table[column].to_numpy()[free])
+        ax.add_collection(coll)
+        walls = [Circle((x, y), r) for x, y, r in zip(table["x"][~free], table["y"][~free], table["radius"][~free])]
+        ax.add_collection(PatchCollection(walls, facecolor="lightgray", edgecolor="gray"))
+        ax.set_xlim(float((table["x"] - table["radius"]).min()), float((table["x"] + table["radius"]).max()))
+        ax.set_ylim(float((table["y"] - table["radius"]).min()), float((table["y"] + table["radius"]).max()))
+        ax.set_aspect("equal")
+        fig.colorbar(coll, ax=ax, shrink=0.8, label=label)
+        ax.set_title(f"{column} imbalance: median {np.nanmedian(table[column]):.3g}, max {np.nanmax(table[column]):.3g}")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def imbalance_summary(net: Network, table: pd.DataFrame, mu: float | None = None) -> dict[str, Any]:
+    """Median, 90th percentile and max of the per-grain figures, and the contacts outside the Coulomb cone.
+
+    ``coulomb_violations`` counts contacts with ``|ft| > mu fn`` (``mu`` None or 0: not counted),
+    ``negative_fn`` those with ``fn < 0``.
+    """
+    out: dict[str, Any] = {"mean_normal_force": table.attrs.get("mean_normal_force")}
+    for column in ("force", "torque"):
+        v = table[column].to_numpy()
+        v = v[np.isfinite(v)]
+        out[column] = {"median": float(np.median(v)) if v.size else 0.0,
+                       "p90": float(np.quantile(v, 0.9)) if v.size else 0.0,
+                       "max": float(np.max(v, initial=0.0))}
+    f = net.recorded_force
+    fn = np.einsum("md,md->m", f, net.normal)
+    ft = np.linalg.norm(f - fn[:, None] * net.normal, axis=1)
+    out["negative_fn"] = int(np.sum(fn < 0))
+    out["coulomb_violations"] = int(np.sum(ft > mu * fn)) if mu else None
+    return out

@@ -154,3 +154,22 @@ def test_cli_infer(tmp_path, capsys):
     assert main(["infer", str(net_path), "--sigma-n", "ten"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--sigma-n" in err
+
+
+def test_osqp_without_its_polish_is_rescued_by_the_active_set_polish(jammed_truth, monkeypatch):
+    import fneopt.inference as inference
+
+    original = inference._osqp
+
+    def loose(P, q, A, lo, hi, tol):  # a loose solve whose own polish failed
+        fit = original(P, q, A, lo, hi, 1e-3)
+        return dataclasses.replace(fit, polished="none")
+
+    monkeypatch.setattr(inference, "_osqp", loose)
+    rng = np.random.default_rng(9)
+    truth = jammed_truth.recorded_force
+    noisy = dataclasses.replace(jammed_truth, recorded_force=truth + 0.05 * rng.standard_normal(truth.shape))
+    res = infer_forces(noisy, sigma_n=0.05, sigma_t=0.05, mu=0.5)
+    ref = infer_forces(noisy, sigma_n=0.05, sigma_t=0.05, mu=0.5, solver="clarabel")
+    assert res.polished == "active-set" and res.residuals_after["force_balance"] <= BALANCE_TOL
+    assert np.max(np.abs(res.forces - ref.forces)) <= 1e-12

@@ -156,3 +156,21 @@ def test_cli_import_writes_a_network_with_measured_forces(tmp_path, capsys):
     net = load_network(out)
     assert net.recorded_force is not None and net.metadata["mu"] == 0.4
     assert len(net.metadata["photoelastic"]["measurements"]) == net.n_contacts
+
+
+def test_check_on_a_photoelastic_frame(tmp_path, capsys):
+    pos, rad, pairs, forces = box_packing()
+    particles, contacts = write_multiframe(tmp_path, pos, rad, pairs, forces, frames=(1,), noise=0.2, seed=1)
+    net_path = tmp_path / "net.json"
+    assert main(["import", "photoelastic", "--particles", str(particles), "--contacts", str(contacts),
+                 "--out", str(net_path)]) == 0
+    capsys.readouterr()
+    csv, png = tmp_path / "grains.csv", tmp_path / "imbalance.png"
+    assert main(["check", str(net_path), "--mu", "0.1", "--per-grain", str(csv), "--plot", str(png)]) == 0
+    text = capsys.readouterr().out
+    assert "per grain / <fn>" in text and "outside the Coulomb cone" in text and "distance to the nearest" in text
+    assert png.stat().st_size > 1000
+    import pandas as pd
+
+    table = pd.read_csv(csv, index_col="grain")
+    assert len(table) == 12 + 14 and table["force"].notna().sum() == 12
