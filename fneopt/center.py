@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from fneopt.errors import ModelError
+from fneopt.errors import ModelError, require_model
 from fneopt.model import ForceModel, Residuals
 from fneopt.polytope import ReducedPolytope, Target, reduce, solve_with_fallback, zero_force_contacts
 from fneopt.solve import ConicProblem, SolverOptions, Status
@@ -94,8 +94,9 @@ class ChebyshevCenter:
             "radius": self.radius,
             "radius_scaled": self.radius_scaled,
             "dimension": self.dimension,
-            "implicit_equalities": len(self.implicit_equalities),
-            "implicit_zero_contacts": list(self.implicit_zero_contacts),
+            "n_implicit_equalities": len(self.implicit_equalities),
+            "implicit_zero_contacts": [int(c) for c in self.implicit_zero_contacts],
+            "n_implicit_zero_contacts": len(self.implicit_zero_contacts),
             "conservative": self.conservative,
             "margin": self.margin,
             "residuals": self.residuals.as_dict(),
@@ -133,6 +134,12 @@ def chebyshev_center(target: Target, *, solver: str = "auto", options: SolverOpt
     reduced
         A :func:`fneopt.polytope.reduce` of the same target, to skip recomputing it.
 
+    Returns
+    -------
+    ChebyshevCenter
+        The centre (``x`` scaled variables; ``fn``, ``ft`` in force units per input contact), its
+        radius in force units, the hull dimension, residuals, backend and seconds.
+
     Raises
     ------
     InfeasibleError
@@ -142,6 +149,7 @@ def chebyshev_center(target: Target, *, solver: str = "auto", options: SolverOpt
     SolverError, VerificationError
         A solve failed.
     """
+    require_model(target, "chebyshev_center")
     start = time.perf_counter()
     poly = reduced if reduced is not None else reduce(target, solver, options)
     form = poly.form

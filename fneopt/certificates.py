@@ -164,6 +164,11 @@ def interior_point(model: ForceModel, *, method: str = "auto", solver: str = "au
     solver
         Backend for the underlying optimisation.
 
+    Returns
+    -------
+    InteriorPoint
+        A strictly interior point (scaled variables) and the implicit zeros and rows.
+
     Raises
     ------
     ModelError
@@ -275,6 +280,11 @@ def repair(model: ForceModel, x: np.ndarray, interior: InteriorPoint, projector:
     ``x_p`` and ``s_i > 0`` at the interior point, ``theta >= -s_p / (s_i - s_p)`` (exact for linear
     rows, sufficient for cones by convexity). ``theta`` is the largest of these, raised by a
     relative 1e-9 against rounding.
+
+    Returns
+    -------
+    Repaired or list of Repaired
+        One per input point: a feasible point, the mixing weight and its residuals.
 
     Raises
     ------

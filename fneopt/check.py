@@ -52,7 +52,13 @@ def recorded_components(net: Network) -> tuple[np.ndarray, np.ndarray]:
 
 
 def measured_stress(net: Network) -> np.ndarray:
-    """Stress of the recorded forces, ``(1/V) sum_c f_c r_c`` symmetrised (compressive positive), d x d."""
+    """Stress of the recorded forces, ``(1/V) sum_c f_c r_c`` symmetrised (compressive positive), d x d.
+
+    Returns
+    -------
+    ndarray, shape (d, d)
+        The symmetrised stress of the recorded forces, ``sum f (x) r / V``.
+    """
     if net.recorded_force is None:
         raise ModelError(f"{net.source}: the network has no recorded contact forces (contacts.force)")
     if not net.periodic:
@@ -107,6 +113,11 @@ def balanced_stress(network: Network, *, mu: float | None = None) -> np.ndarray:
     Use it in place of :func:`measured_stress` to bound the ensemble of near-isostatic DEM
     packings (frictionless ones above all), whose measured stress may fit no exactly balanced
     network.
+
+    Returns
+    -------
+    ndarray, shape (d, d)
+        The stress of the least-squares balanced correction of the recorded forces (force / length^(d-1)).
     """
     forces, _ = balanced_forces(network, mu=mu)
     sigma = np.einsum("ma,mb->ab", forces, network.branch) / network.volume
@@ -266,6 +277,12 @@ def check_forces(
     distance, solver
         Also compute :func:`ensemble_distance` (one LP/SOCP with ``solver``).
 
+    Returns
+    -------
+    CheckResult
+        Residuals of the recorded forces relative to the mean normal force, the worst contacts, and
+        (``distance=True``) the max-norm distance to the ensemble.
+
     Raises
     ------
     ModelError
@@ -274,7 +291,9 @@ def check_forces(
     fn_all, ft_all = recorded_components(network)
     if pressure is None and stress is None and network.periodic:
         stress = measured_stress(network)
-    model = build_model(network, mu=mu, pressure=pressure, stress=stress, cone=cone)
+    # measured forces against fixed walls (photoelastic): nothing is imposed; the forces set the unit
+    scale = float(np.mean(np.abs(fn_all))) or None if not network.periodic and not np.any(network.load != 0) else None
+    model = build_model(network, mu=mu, pressure=pressure, stress=stress, cone=cone, force_scale=scale)
     # model contacts keep the input order, so the rows of the kept ids are in model order
     kept_mask = np.isin(network.contact_id, model.network.contact_id)
     kept = np.flatnonzero(kept_mask)

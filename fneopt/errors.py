@@ -41,6 +41,28 @@ class ModelError(FneoptError, ValueError):
     """A model cannot be built from the given options (e.g. a stress on an open box, mu < 0)."""
 
 
+class NotAModelError(ModelError, TypeError, AttributeError):
+    """A :class:`~fneopt.network.Network` (or another object) was given where a ForceModel is expected.
+
+    Also a TypeError (the wrong type of argument) and an AttributeError (so ``hasattr`` stays False).
+    """
+
+
+def require_model(obj: object, where: str) -> None:
+    """Raise :class:`NotAModelError` unless ``obj`` looks like a ForceModel or a conic problem.
+
+    Raises
+    ------
+    NotAModelError
+        ``obj`` has no equality rows (``A_eq``); for a Network the message says to build a model.
+    """
+    if hasattr(obj, "A_eq"):
+        return
+    kind = type(obj).__name__
+    hint = " (build one with fneopt.build_model(network, mu=...))" if kind == "Network" else ""
+    raise NotAModelError(f"{where} takes a ForceModel, got a {kind}{hint}")
+
+
 class InfeasibleError(FneoptError):
     """No force network satisfies the imposed constraints.
 

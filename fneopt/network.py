@@ -142,6 +142,15 @@ class PruneReport:
         return f"pruned {len(self.grains)} rattlers and {len(self.contacts)} contacts in {self.rounds} rounds"
 
 
+#: attributes of a ForceModel that a Network lacks: asking a Network for one raises NotAModelError
+_MODEL_ATTRIBUTES = frozenset({
+    "A_eq", "b_eq", "G", "h", "lb", "ub", "n_vars", "force_scale", "length_scale", "eq_labels", "ineq_labels",
+    "soc_normal", "soc_tangent", "n_tangential", "frictional", "has_cones", "prune_report", "input_contacts",
+    "input_grains", "imposed", "mu", "cone", "verify", "force_vectors", "grain_torques", "dropped_rows",
+    "component_names", "network", "scaled", "columns", "split",
+})
+
+
 @dataclass(frozen=True, eq=False)
 class Network:
     """A frozen contact network. Build it with :meth:`from_arrays` (which validates).
@@ -196,6 +205,15 @@ class Network:
     recorded_force: np.ndarray | None = None
     source: str = "arrays"
     metadata: Mapping[str, Any] = field(default_factory=dict)
+
+    def __getattr__(self, name: str) -> Any:
+        # only reached for missing attributes: a Network passed where a ForceModel is expected
+        if name in _MODEL_ATTRIBUTES:
+            from fneopt.errors import NotAModelError
+
+            raise NotAModelError(f"this is a Network, not a ForceModel (it has no {name!r}): build the model "
+                                 "first, model = fneopt.build_model(network, mu=...)")
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     # ------------------------------------------------------------------ construction
     @classmethod

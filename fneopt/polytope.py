@@ -32,7 +32,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from fneopt.errors import ModelError, SolverError, VerificationError
+from fneopt.errors import ModelError, SolverError, VerificationError, require_model
 from fneopt.model import ForceModel
 from fneopt.solve import ConicProblem, Solution, SolverOptions, Status, VerifyTolerance, get_backend, minimize
 
@@ -87,7 +87,20 @@ class LinearForm:
 
 
 def linear_form(target: Target) -> LinearForm:
-    """The :class:`LinearForm` of a force model or a plain conic problem."""
+    """The :class:`LinearForm` of a force model or a plain conic problem.
+
+    Returns
+    -------
+    LinearForm
+        Every linear inequality as a row of ``G x <= h`` (finite variable bounds included), the
+        equalities and the cones of ``target``, in its (scaled) variables.
+
+    Raises
+    ------
+    NotAModelError
+        ``target`` is a Network or another object without equality rows.
+    """
+    require_model(target, "this function")
     n = target.n_vars
     lb = np.asarray(target.lb, dtype=float)
     ub = np.asarray(target.ub, dtype=float)
@@ -151,6 +164,11 @@ class ImplicitEqualities:
 def find_implicit_equalities(form: LinearForm, solver: str = "auto", options: SolverOptions | None = None
                              ) -> ImplicitEqualities:
     """Find every implicit equality with one LP (SOCP with cones); see the module docstring.
+
+    Returns
+    -------
+    ImplicitEqualities
+        The rows that hold with equality everywhere and a relative-interior point.
 
     Raises
     ------
@@ -347,6 +365,11 @@ class ReducedPolytope:
 def reduce(target: Target | LinearForm, solver: str = "auto", options: SolverOptions | None = None,
            implicit: ImplicitEqualities | None = None) -> ReducedPolytope:
     """Reduce a force model or conic problem to its affine hull (module docstring).
+
+    Returns
+    -------
+    ReducedPolytope
+        ``x = x0 + B w`` with the inequalities and cones in hull coordinates ``w``.
 
     Raises
     ------

@@ -333,6 +333,11 @@ def point_response(
         Also compute the LP min/max of W per grain under the load.
     solver
         Backend for the hull, single points and the envelope.
+
+    Returns
+    -------
+    ResponseResult
+        G(x, z) per free grain with errors, the sum-rule check and (``envelope``) the LP envelope.
     """
     if not np.isfinite(F) or F <= 0:
         raise ModelError(f"F = f / (p a) must be finite and > 0, got {F!r}")

@@ -130,6 +130,7 @@ class ShearResult:
             "max_residual": None if self.residuals is None else self.residuals.max,
             "backend": self.backend,
             "iterations": self.iterations,
+            "n_solves": 1,
             "seconds": self.seconds,
         }
 
@@ -194,6 +195,7 @@ class ShearScan:
             "warm_cold_gap": self.warm_cold_gap,
             "backend": self.backend,
             "iterations": self.iterations,
+            "n_solves": len(self.results),
             "seconds": self.seconds,
         }
 

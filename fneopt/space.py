@@ -20,6 +20,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
+from fneopt.errors import require_model
 from fneopt.model import ForceModel
 from fneopt.polytope import find_implicit_equalities, linear_form, zero_force_contacts
 
@@ -58,7 +59,8 @@ class ForceSpace:
             "n_w": self.n_w,
             "n_w_method": self.n_w_method,
             "n_w_counting": self.n_w_counting,
-            "implicit_zero_contacts": len(self.implicit_zero_contacts),
+            "implicit_zero_contacts": [int(c) for c in self.implicit_zero_contacts],
+            "n_implicit_zero_contacts": len(self.implicit_zero_contacts),
             "variables": self.variables,
             "equality_rows": self.equality_rows,
             "rank": self.rank,
@@ -99,7 +101,20 @@ def implicit_zero_contacts(model: ForceModel) -> tuple[int, ...]:
 
 
 def force_space(model: ForceModel, implicit: bool = True) -> ForceSpace:
-    """N_w (by rank and by counting), z, rattlers and implicit zero contacts of ``model``."""
+    """N_w (by rank and by counting), z, rattlers and implicit zero contacts of ``model``.
+
+    Returns
+    -------
+    ForceSpace
+        Counts of the network and the model, ``n_w`` (None where the rank is skipped) and the
+        contacts that can only carry zero force (input contact ids; empty with ``implicit=False``).
+
+    Raises
+    ------
+    NotAModelError
+        ``model`` is a Network (build the model first).
+    """
+    require_model(model, "force_space")
     net = model.network
     free = ~net.fixed
     rank, method = matrix_rank(model.A_eq)

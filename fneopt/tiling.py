@@ -169,6 +169,11 @@ def force_tiling(net: Network, fn: np.ndarray, layout: TileLayout | None = None)
     cluster, each tree starting at the origin): a neighbour's tile is put where it shares the edge
     of their contact.
 
+    Returns
+    -------
+    Tiling
+        The tiles per grain (vertices in force units) and the total-area check.
+
     Raises
     ------
     ModelError

@@ -549,7 +549,7 @@ def test_isostatic_frictionless_packing_needs_the_balanced_stress(tmp_path, caps
     capsys.readouterr()
     assert main(["check", str(tmp_path / "iso.json"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["ensemble"].startswith("empty")
-    assert main(["check", str(tmp_path / "iso.json"), "--balanced-stress", "--json"]) == 0
+    assert main(["check", str(tmp_path / "iso.json"), "--stress", "balanced", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["ensemble_distance"] < ENSEMBLE_DISTANCE
 
 

@@ -422,7 +422,7 @@ def test_cli_sample_writes_npz(tmp_path, capsys):
     assert data["fn"].shape == (300, m) and data["chain"].shape == (300,)
     assert np.all(data["fn"][:, -1] == 0)  # the pruned rattler contact
     assert np.isnan(data["ess_fn"][-1]) and np.all(np.isfinite(data["ess_fn"][:-1]))
-    assert "ft" not in data and summary["rows"] == 300 and summary["chains"] == 3
+    assert "ft" not in data and summary["samples"] == 300 and summary["chains"] == 3
     out2 = tmp_path / "fric.npz"
     assert main(["sample", str(path), "--n", "60", "--seed", "4", "--mu", "0.3", "--out", str(out2)]) == 0
     fric = np.load(out2)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from fneopt.commands.common import add_model_options, load, model_from_args, print_json
+from fneopt.commands.common import add_model_options, load, model_from_args, print_json, status_of
 
 
 def cmd_center(args: argparse.Namespace) -> int:
@@ -13,11 +13,11 @@ def cmd_center(args: argparse.Namespace) -> int:
     net = load(args.network)
     model = model_from_args(args, net)
     c = chebyshev_center(model, solver=args.solver)
-    out = {"status": "optimal", **c.as_dict(points=args.points), "contacts": model.input_contacts,
+    out = {"status": status_of(c.radius), "n_solves": None, **c.as_dict(points=args.points), "contacts": model.input_contacts,
            "load_bearing_contacts": model.n_contacts, "pruning": str(model.prune_report),
            "force_scale": model.force_scale}
     if args.json:
-        print_json(out)
+        print_json(out, {"n_solves": "the reduction and the centre take a varying number of solves (not counted)"})
         return 0
     mu_text = f"mu = {model.mu:g}" if model.frictional else "frictionless"
     print(f"{net.source}: {model.input_contacts} contacts, {model.n_contacts} load-bearing ({model.prune_report}); {mu_text}")

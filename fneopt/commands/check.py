@@ -1,7 +1,8 @@
 """``fneopt check NETWORK --mu MU [--pressure P | --stress S] [--json]``: recorded forces against the model.
 
 Without ``--pressure``/``--stress`` a periodic network is checked against the measured stress of
-its recorded forces. The figures are relative to the mean normal force (see
+its recorded forces; ``--stress balanced`` imposes the stress of their nearest exactly balanced
+network at ``--mu`` (near-isostatic packings). The figures are relative to the mean normal force (see
 :class:`fneopt.check.CheckResult`); ``ensemble_distance`` is the max-norm distance from the
 recorded forces to the nearest member of the ensemble (``--no-distance`` skips that solve).
 """
@@ -10,27 +11,22 @@ from __future__ import annotations
 
 import argparse
 
-from fneopt.commands.common import add_model_options, load, print_json, stress_option
+from fneopt.commands.common import add_model_options, check_cone, load, print_json, stress_option
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from fneopt.check import balanced_stress, check_forces
-    from fneopt.errors import ModelError
-    from fneopt.model import ConeApproximation
+    from fneopt.check import check_forces
 
     net = load(args.network)
-    cone = None
-    if args.cone:
-        kind, _, k = args.cone.partition("-")
-        cone = ConeApproximation(kind, int(k) if k else 0) if kind != "exact" else ConeApproximation()
-    stress = stress_option(args.stress, net)
-    if args.balanced_stress:
-        if args.pressure is not None or stress is not None:
-            raise ModelError("--balanced-stress replaces --pressure/--stress: give one of them")
-        stress = balanced_stress(net, mu=args.mu)
+    cone = check_cone(args.cone, net, args.mu)
+    stress = stress_option(args.stress, net, args.mu)
     result = check_forces(net, mu=args.mu, pressure=args.pressure, stress=stress, cone=cone, distance=args.distance,
                           solver=args.solver)
-    out = {"network": net.source, **result.as_dict()}
+    out = {"status": "ok", "n_solves": int(result.ensemble_distance is not None), "network": net.source,
+           **result.as_dict()}
+    per_grain = _per_grain(net, args) if (args.per_grain or args.plot) else None
+    if per_grain is not None:
+        out["per_grain"] = per_grain
     if args.json:
         print_json(out)
         return 0
@@ -48,15 +44,37 @@ def cmd_check(args: argparse.Namespace) -> int:
               f"to <fn>): every recorded component lies within it of its [min, max] bounds")
     else:
         print(f"  ensemble: {result.ensemble}")
+    if per_grain is not None:
+        f, t = per_grain["force"], per_grain["torque"]
+        print(f"  per grain / <fn>: force imbalance median {f['median']:.3g}, 90% {f['p90']:.3g}, max {f['max']:.3g}; "
+              f"torque median {t['median']:.3g}, 90% {t['p90']:.3g}, max {t['max']:.3g}")
+        if per_grain["coulomb_violations"] is not None:
+            print(f"  contacts outside the Coulomb cone: {per_grain['coulomb_violations']}; with fn < 0: "
+                  f"{per_grain['negative_fn']}")
+        for path in (args.per_grain, args.plot):
+            if path:
+                print(f"  wrote {path}")
     return 0
+
+
+def _per_grain(net, args: argparse.Namespace) -> dict:
+    """--per-grain CSV / --plot PNG: the per-grain imbalance table and map (fneopt.inference)."""
+    from fneopt.inference import grain_imbalance, imbalance_summary, plot_imbalance
+
+    table = grain_imbalance(net)
+    if args.per_grain:
+        table.to_csv(args.per_grain, float_format="%.9g")
+    if args.plot:
+        plot_imbalance(net, table, args.plot, title=f"{net.source}: imbalance of the recorded forces")
+    return imbalance_summary(net, table, args.mu)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("check", help="how well the recorded (DEM) forces satisfy the model")
     add_model_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--balanced-stress", action="store_true",
-                   help="impose the stress of the nearest exactly balanced network (near-isostatic packings)")
     p.add_argument("--distance", action=argparse.BooleanOptionalAction, default=True,
                    help="also compute the distance to the nearest member of the ensemble (one LP/SOCP)")
+    p.add_argument("--per-grain", default=None, help="write the per-grain force and torque imbalance (CSV)")
+    p.add_argument("--plot", default=None, help="draw the per-grain imbalance over the packing (PNG, 2D)")
     p.set_defaults(func=cmd_check)

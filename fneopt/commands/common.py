@@ -1,9 +1,17 @@
-"""Pieces shared by the command-line commands: loading networks and the common model options."""
+"""Pieces shared by the command-line commands: the parser, loading networks, the common model options,
+option validators and the one JSON printer.
+
+Errors in options print one line ``fneopt: error: CMD: ...`` on stderr and exit 2, before any solve.
+``--json`` output is strict JSON (``json.loads`` of any parser): infinite and undefined (NaN) numbers
+are written as ``null`` and explained under ``null_reasons``; every object carries the shared keys
+:data:`SHARED_KEYS` (docs/cli.md).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 from typing import Any
 
 import numpy as np
@@ -11,7 +19,149 @@ import numpy as np
 from fneopt.errors import ModelError
 from fneopt.network import Network
 
+#: keys every ``--json`` object has (``null`` where a command has no such figure; see ``null_reasons``)
+SHARED_KEYS: tuple[str, ...] = ("status", "message", "seconds", "n_solves", "residuals", "null_reasons")
 
+#: ``--solver`` names (fneopt.solve.BACKEND_NAMES; repeated here so parsing needs no solver import)
+SOLVER_NAMES: tuple[str, ...] = ("auto", "highs", "clarabel", "osqp", "cvxpy", "cvxpy-highs")
+
+#: ``--normalisation`` names (fneopt.bounds.add_eta), besides a positive number
+NORMALISATIONS: tuple[str, ...] = ("auto", "midrange", "mean-normal")
+
+
+# ---------------------------------------------------------------------------- the parser
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse whose errors are one line on stderr, exit status 2, no usage block.
+
+    ``fneopt: error: bounds: argument --mu: ... (see fneopt bounds --help)``: the same prefix as the
+    errors raised while running a command (:func:`fneopt.cli.main`).
+    """
+
+    def error(self, message: str):  # type: ignore[override]
+        first = message.splitlines()[0] if message else "bad arguments"
+        command = self.prog.partition(" ")[2]
+        self.exit(2, f"fneopt: error: {command + ': ' if command else ''}{first} (see {self.prog} --help)\n")
+
+
+# ---------------------------------------------------------------------------- option types
+def _number(text: str, what: str) -> float:
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"{what}, got {text!r}") from None
+    if math.isnan(value):
+        raise argparse.ArgumentTypeError(f"{what}, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"takes a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"takes a whole number >= 1, got {text!r}")
+    return value
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        value = int(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"takes a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"takes a whole number >= 0, got {text!r}")
+    return value
+
+
+def finite_float(text: str) -> float:
+    """argparse type: a finite number."""
+    value = _number(text, "takes a finite number")
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"takes a finite number, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    value = _number(text, "takes a number > 0")
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"takes a finite number > 0, got {text!r}")
+    return value
+
+
+def nonnegative_float(text: str) -> float:
+    """argparse type: a finite number >= 0 (friction coefficients)."""
+    value = _number(text, "takes a number >= 0")
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"takes a finite number >= 0, got {text!r}")
+    return value
+
+
+def seconds_limit(text: str) -> float:
+    """argparse type: seconds > 0, ``inf`` allowed (no limit)."""
+    value = _number(text, "takes seconds > 0 (or inf)")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"takes seconds > 0 (or inf), got {text!r}")
+    return value
+
+
+def solver_name(text: str) -> str:
+    """argparse type: one of :data:`SOLVER_NAMES` (case-insensitive)."""
+    key = str(text).strip().lower()
+    if key not in SOLVER_NAMES:
+        raise argparse.ArgumentTypeError(f"unknown solver {text!r}; choose one of {', '.join(SOLVER_NAMES)}")
+    return key
+
+
+def normalisation(text: str) -> str | float:
+    """argparse type of ``--normalisation``: auto, midrange, mean-normal or a positive number."""
+    key = str(text).strip().lower()
+    if key in NORMALISATIONS:
+        return key
+    try:
+        value = float(key)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"takes {', '.join(NORMALISATIONS)} or a number > 0, got {text!r}")
+    return value
+
+
+def parse_cone(text: str | None):
+    """``--cone``: ``exact``, ``inscribed-K`` or ``circumscribed-K`` (K >= 3 facets) -> ConeApproximation.
+
+    The one parser of this option (argparse type and library use); a bad value raises
+    :class:`argparse.ArgumentTypeError` with a one-line message.
+    """
+    from fneopt.model import ConeApproximation
+
+    if text is None:
+        return None
+    key = str(text).strip().lower()
+    if key == "exact":
+        return ConeApproximation()
+    kind, sep, k = key.partition("-")
+    if kind in ("inscribed", "circumscribed") and sep and k.isdigit() and int(k) >= 3:
+        return ConeApproximation(kind, int(k))
+    raise argparse.ArgumentTypeError(f"takes exact, inscribed-K or circumscribed-K (K >= 3 facets), got {text!r}")
+
+
+def check_cone(cone, net: Network, mu: float | None):
+    """Reject ``--cone`` where it would be ignored: 2D networks and frictionless models."""
+    if cone is None:
+        return None
+    if net.dim != 3:
+        raise ModelError(f"--cone chooses how the 3D Coulomb cone is modelled; this network is {net.dim}D "
+                         "(2D friction is linear): drop --cone")
+    if not mu:
+        raise ModelError("--cone needs friction (--mu > 0); a frictionless model has no cone")
+    return cone
+
+
+# ---------------------------------------------------------------------------- networks and models
 def load(path: str) -> Network:
     from fneopt.io import load_network
 
@@ -22,8 +172,9 @@ def stress_option(text: str | None, net: Network, mu: float | None = None) -> An
     """--stress: components, ``measured`` (stress of the recorded forces) or ``balanced``.
 
     ``balanced`` imposes the stress of the least-squares balanced correction of the recorded
-    forces (fneopt.check.balanced_stress): near-isostatic DEM packings may have a measured stress
-    that no exactly balanced network carries.
+    forces (fneopt.check.balanced_stress) at friction ``mu`` (tangential forces take part when
+    ``mu`` > 0): near-isostatic DEM packings may have a measured stress that no exactly balanced
+    network carries.
     """
     if text is None:
         return None
@@ -41,43 +192,116 @@ def stress_option(text: str | None, net: Network, mu: float | None = None) -> An
         sigma = np.einsum("ma,mb->ab", net.recorded_force, net.branch) / net.volume
         return 0.5 * (sigma + sigma.T)
     try:
-        return [float(v) for v in text.replace(",", " ").split()]
+        values = [float(v) for v in text.replace(",", " ").split()]
     except ValueError:
-        raise ModelError(f"--stress takes numbers separated by commas, or 'measured'; got {text!r}") from None
+        raise ModelError(f"--stress takes numbers separated by commas, 'measured' or 'balanced'; got {text!r}") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise ModelError(f"--stress takes finite numbers separated by commas, 'measured' or 'balanced'; got {text!r}")
+    return values
 
 
 def model_from_args(args: argparse.Namespace, net: Network):
     """Build the ForceModel from --mu, --pressure / --stress and --cone."""
-    from fneopt.model import ConeApproximation, build_model
+    from fneopt.model import build_model
 
-    cone = None
-    if getattr(args, "cone", None):
-        kind, _, k = args.cone.partition("-")
-        cone = ConeApproximation(kind, int(k) if k else 0) if kind != "exact" else ConeApproximation()
+    cone = check_cone(getattr(args, "cone", None), net, args.mu)
     return build_model(net, mu=args.mu, pressure=args.pressure, stress=stress_option(args.stress, net, args.mu), cone=cone)
-
-
-def print_json(obj: dict[str, Any]) -> None:
-    print(json.dumps(obj, indent=2, default=json_default, allow_nan=True))
-
-
-def json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
 
 
 def add_model_options(p: argparse.ArgumentParser) -> None:
     """The network argument and the model options every model-building command takes."""
     p.add_argument("network", help="network file (.json) or folder / grains.csv of a CSV pair")
-    p.add_argument("--mu", type=float, default=None, help="Coulomb friction coefficient (absent: frictionless)")
+    p.add_argument("--mu", type=nonnegative_float, default=None,
+                   help="Coulomb friction coefficient (absent: frictionless)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--pressure", type=float, default=None, help="impose sigma = P * identity (periodic cells)")
+    g.add_argument("--pressure", type=positive_float, default=None, help="impose sigma = P * identity (periodic cells)")
     g.add_argument("--stress", default=None,
-                   help="impose the stress: xx,yy,xy (2D) or xx,yy,zz,xy,xz,yz (3D), 'measured' or 'balanced'")
-    p.add_argument("--solver", default="auto", help="auto, highs, clarabel, osqp, cvxpy, cvxpy-highs")
-    p.add_argument("--cone", default=None, help="3D friction: exact (default), inscribed-K or circumscribed-K")
+                   help="impose the stress: xx,yy,xy (2D) or xx,yy,zz,xy,xz,yz (3D), 'measured' (of the recorded "
+                        "forces) or 'balanced' (of their nearest balanced network at --mu)")
+    p.add_argument("--solver", type=solver_name, default="auto", help=f"one of {', '.join(SOLVER_NAMES)}")
+    p.add_argument("--cone", type=parse_cone, default=None,
+                   help="3D friction only: exact (default), inscribed-K or circumscribed-K (K >= 3 facets)")
 
 
+# ---------------------------------------------------------------------------- JSON
+def status_of(*values: Any) -> str:
+    """``unbounded`` when any of the figures is infinite, else ``optimal`` (for commands whose figures are optima)."""
+    for v in values:
+        arr = np.asarray(v, dtype=float) if v is not None else np.zeros(0)
+        if arr.size and np.any(np.isinf(arr)):
+            return "unbounded"
+    return "optimal"
+
+
+def _reason(value: float) -> str:
+    if math.isnan(value):
+        return "undefined (NaN)"
+    return "infinite (+inf)" if value > 0 else "infinite (-inf)"
+
+
+def jsonable(obj: Any, reasons: dict[str, str] | None = None, path: str = "") -> Any:
+    """``obj`` with numpy values as Python ones and every non-finite number as None.
+
+    Each replaced number's path (``a.b``, ``a.b[]`` for entries of a list) goes into ``reasons``
+    with why (``undefined (NaN)``, ``infinite (+inf)``) unless ``reasons`` already explains it.
+    """
+    reasons = {} if reasons is None else reasons
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v, reasons, f"{path}.{k}" if path else str(k)) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        item = f"{path}[]"
+        return [jsonable(v, reasons, item) for v in (obj.tolist() if isinstance(obj, np.ndarray) else obj)]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        reasons.setdefault(path, _reason(obj))
+        return None
+    if obj is None or isinstance(obj, (str, int, float, bool)):
+        return obj
+    return str(obj)
+
+
+def json_object(obj: dict[str, Any], reasons: dict[str, str] | None = None) -> dict[str, Any]:
+    """The strict-JSON form of one command's result: :func:`jsonable`, the shared keys filled in.
+
+    A shared key the result lacks is ``null`` with the reason "not reported by this command".
+    ``reasons`` gives specific reasons for figures known to be null or non-finite (keyed by path).
+    """
+    given = dict(reasons or {})
+    out = jsonable(obj, given)
+    for key in SHARED_KEYS:
+        if key == "null_reasons":
+            continue
+        if key not in out:
+            out[key] = None
+            given.setdefault(key, "not reported by this command")
+        elif out[key] is None and key in ("status", "seconds", "n_solves", "residuals"):
+            given.setdefault(key, "not available")
+    if out.get("message") is None:
+        out["message"] = ""
+        given.pop("message", None)
+    out["null_reasons"] = {k: v for k, v in given.items() if _is_null(out, k)}
+    return out
+
+
+def _is_null(out: dict[str, Any], path: str) -> bool:
+    node: Any = out
+    for part in path.replace("[]", "").split("."):
+        if not isinstance(node, dict) or part not in node:
+            return path.endswith("[]")  # list entries: reported once for the list
+        node = node[part]
+    return node is None or path.endswith("[]")
+
+
+def print_json(obj: dict[str, Any], reasons: dict[str, str] | None = None) -> None:
+    """Print one result as strict JSON (:func:`json_object`; no NaN or Infinity tokens)."""
+    print(json.dumps(json_object(obj, reasons), indent=2, allow_nan=False))
+
+
+def json_default(o: Any) -> Any:
+    """``json.dumps(default=...)`` for numpy values (kept for callers outside the CLI)."""
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)

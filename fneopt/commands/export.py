@@ -12,7 +12,10 @@ def cmd_export(args) -> int:
     model = model_from_args(args, net)
     summary = export_polytope(model, args.out, args.format, solver=args.solver)
     if args.json:
-        print_json(summary)
+        out = dict(summary)
+        out["n_implicit_equalities"] = out.pop("implicit_equalities")
+        print_json({"status": "ok", "n_solves": None, "residuals": None, **out},
+                   {"n_solves": "not counted", "residuals": "the export has no force network to verify"})
     else:
         print(f"wrote {args.out} ({args.format}): {summary['rows']} inequalities in {summary['dimension']} hull "
               f"coordinates ({summary['variables']} force variables, {summary['cones']} cones)")

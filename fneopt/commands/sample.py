@@ -1,10 +1,18 @@
-"""``fneopt sample NETWORK --n N --seed S [--mu MU] [--chains C] [--thin T] --out samples.npz``.
+"""``fneopt sample NETWORK (--n N | --ess E) --seed S [--mu MU] [--chains C] [--thin T] --out samples.npz``.
 
-The npz holds ``fn`` (n_samples x M, normal forces per input contact; pruned contacts 0), ``ft``
-(n_samples x M x (d-1), frictional only), ``chain`` (chain id per row; rows of each chain in draw
-order, chains one after the other), per-contact diagnostics ``ess_fn`` / ``rhat_fn`` (and
-``ess_ft`` / ``rhat_ft``; NaN for pruned or constant components), and the scalars ``min_ess``,
-``max_rhat``, ``seconds``, ``seed``, ``thin``, ``center_radius``.
+Output sized for the job. By default the npz holds ``fn`` (n_samples x M, normal forces of the M
+load-bearing contacts, float32 unless ``--float64``), ``contact`` (their input ids: column k of
+``fn`` is contact ``contact[k]``; contacts pruned as rattlers carry no force and are left out),
+``ft`` (n_samples x M x (d-1), frictional only), ``chain`` (chain id per row; rows of each chain in
+draw order, chains one after the other), per-contact diagnostics ``ess_fn`` / ``rhat_fn`` (and
+``ess_ft`` / ``rhat_ft``), and the scalars ``min_ess``, ``max_rhat``, ``seconds``, ``seed``,
+``thin``, ``center_radius``. ``--reduced`` writes the hull coordinates ``w`` (n_samples x D) with
+``x0`` and ``basis`` instead of the forces (``f = force_scale * (x0 + basis @ w)`` in the model's
+variable order: fn of every load-bearing contact, then each tangential component). ``--stats-only``
+writes no draws: per-contact means and standard deviations (``fn_mean``, ``fn_std``, ...), the
+P(f) histogram of ``fn / <fn>`` (``pf_edges``, ``pf_density``, ``pf_error``) and the diagnostics.
+``--ess E`` runs until every force component has bulk ESS >= E and R-hat < 1.01.
+A progress bar goes to stderr when it is a terminal (``--progress`` / ``--no-progress``).
 """
 
 from __future__ import annotations
@@ -14,51 +22,65 @@ import warnings
 
 import numpy as np
 
-from fneopt.commands.common import add_model_options, load, model_from_args, print_json
+from fneopt.commands.common import (
+    add_model_options,
+    load,
+    model_from_args,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    print_json,
+)
 from fneopt.errors import ModelError
 
 
 def cmd_sample(args: argparse.Namespace) -> int:
+    import sys
+    import time
+
     from fneopt.sampling.diagnostics import MixingWarning
     from fneopt.sampling.sampler import sample
 
+    t_start = time.perf_counter()
     if not str(args.out).endswith(".npz"):
         raise ModelError(f"--out must name a .npz file, got {args.out!r}")
+    if args.n is None and args.ess is None:
+        raise ModelError("give --n (number of samples) or --ess (effective samples to reach)")
     net = load(args.network)
     model = model_from_args(args, net)
+    show = sys.stderr.isatty() if args.progress is None else args.progress
+    bar = _ProgressBar() if show else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MixingWarning)
-        result = sample(model, args.n, seed=args.seed, chains=args.chains, thin=args.thin, burn_in=args.burn_in,
-                        direction=args.direction, rounding=args.rounding, solver=args.solver)
+        try:
+            result = sample(model, args.n, seed=args.seed, chains=args.chains, thin=args.thin, burn_in=args.burn_in,
+                            direction=args.direction, rounding=args.rounding, solver=args.solver, ess=args.ess,
+                            max_samples=args.max_samples, threads=args.threads,
+                            progress=None if bar is None else bar.update)
+        finally:
+            if bar is not None:
+                bar.close()
     mixing = [str(w.message) for w in caught if issubclass(w.category, MixingWarning)]
-    fn = result.fn()
-    ft = result.ft()
-    m_in, m = model.input_contacts, model.n_contacts
-    ids = model.network.contact_id
-    arrays: dict[str, np.ndarray] = {"fn": fn, "chain": result.chain}
-    ess_fn = np.full(m_in, np.nan)
-    rhat_fn = np.full(m_in, np.nan)
-    ess_fn[ids] = result.diagnostics.ess[:m]
-    rhat_fn[ids] = result.diagnostics.rhat[:m]
-    arrays.update(ess_fn=ess_fn, rhat_fn=rhat_fn)
-    if ft is not None:
-        nt = model.n_tangential
-        ess_ft = np.full((m_in, nt), np.nan)
-        rhat_ft = np.full((m_in, nt), np.nan)
-        for k in range(nt):
-            ess_ft[ids, k] = result.diagnostics.ess[(k + 1) * m:(k + 2) * m]
-            rhat_ft[ids, k] = result.diagnostics.rhat[(k + 1) * m:(k + 2) * m]
-        arrays.update(ft=ft, ess_ft=ess_ft, rhat_ft=rhat_ft)
+    t_out = time.perf_counter()
+    arrays = _arrays(args, model, result)
     summary = result.summary()
     arrays.update(min_ess=np.float64(summary["min_ess"]), max_rhat=np.float64(summary["max_rhat"]),
                   seconds=np.float64(result.seconds), seed=np.int64(args.seed), thin=np.int64(result.thin),
                   center_radius=np.float64(summary.get("center_radius", np.nan)))
-    np.savez_compressed(args.out, **arrays)
+    np.savez(args.out, **arrays)   # uncompressed: float draws hardly compress and zlib costs seconds
+    summary["timings"]["output"] = time.perf_counter() - t_out
+    summary["timings"]["process"] = time.perf_counter() - t_start
+    m = model.n_contacts
+    rows = result.w.shape[0]
     summary.update(out=args.out, mixed=not mixing, warnings=mixing)
     if args.json:
-        print_json(summary)
+        violations = summary.pop("max_violation")
+        print_json({"status": "ok" if not mixing else "not_mixed", "message": "; ".join(mixing),
+                    "n_solves": None, "samples": summary.pop("rows"), **summary, "residuals": violations,
+                    "max_residual": max(violations.values(), default=0.0)},
+                   {"n_solves": "the hull and the centre take a varying number of solves (not counted)"})
     else:
-        print(f"{net.source}: {fn.shape[0]} samples of {m} load-bearing contacts ({result.n_chains} chains, "
+        print(f"{net.source}: {rows} samples of {m} load-bearing contacts ({result.n_chains} chains, "
               f"thin {result.thin}, dimension {result.poly.dim}) in {result.seconds:.2f} s")
         print(f"  min bulk ESS {summary['min_ess']:.1f}, max R-hat {summary['max_rhat']:.4f}, "
               f"{summary['ess_per_second']:.1f} ESS/s; wrote {args.out}")
@@ -67,16 +89,91 @@ def cmd_sample(args: argparse.Namespace) -> int:
     return 0
 
 
+def _arrays(args: argparse.Namespace, model, result) -> dict[str, np.ndarray]:
+    """The npz arrays: forces (default), hull coordinates (``--reduced``) or statistics (``--stats-only``)."""
+    from fneopt.sampling.statistics import force_distribution
+
+    m, nt = model.n_contacts, model.n_tangential
+    dtype = np.float64 if args.float64 else np.float32
+    ess, rhat = result.diagnostics.ess, result.diagnostics.rhat
+    arrays: dict[str, np.ndarray] = {"contact": np.asarray(model.network.contact_id, dtype=np.int64),
+                                     "ess_fn": ess[:m], "rhat_fn": rhat[:m]}
+    if nt:
+        arrays.update(ess_ft=ess[m:(nt + 1) * m].reshape(nt, m).T.copy(),
+                      rhat_ft=rhat[m:(nt + 1) * m].reshape(nt, m).T.copy())
+    if args.reduced:
+        poly = result.poly
+        arrays.update(w=result.w.astype(dtype, copy=False), x0=poly.x0, basis=poly.basis,
+                      force_scale=np.float64(model.force_scale), chain=result.chain)
+        return arrays
+    fn, ft = result.load_bearing_forces(np.float64 if args.stats_only else dtype)
+    if not args.stats_only:
+        arrays.update(fn=fn, chain=result.chain)
+        if ft is not None:
+            arrays["ft"] = ft
+        return arrays
+    arrays.update(fn_mean=fn.mean(axis=0), fn_std=fn.std(axis=0, ddof=1), rows=np.int64(fn.shape[0]))
+    if ft is not None:
+        arrays.update(ft_mean=ft.mean(axis=0), ft_std=ft.std(axis=0, ddof=1))
+    live = np.flatnonzero(fn.max(axis=0) > 0)
+    if live.size:
+        hist = force_distribution(fn, result.chain, contacts=live)
+        arrays.update(pf_edges=hist.edges, pf_density=hist.density, pf_error=hist.error,
+                      pf_scale=np.float64(hist.scale))
+    return arrays
+
+
+class _ProgressBar:
+    """A one-line progress bar on stderr (tqdm when installed)."""
+
+    def __init__(self) -> None:
+        try:
+            from tqdm import tqdm
+            self._bar = tqdm(total=1000, unit="", bar_format="{l_bar}{bar}| {elapsed} {postfix}", leave=False)
+        except ImportError:  # pragma: no cover - tqdm is a dependency of dask
+            self._bar = None
+
+    def update(self, fraction: float, text: str) -> None:
+        import sys
+
+        if self._bar is None:
+            print(f"\r{100 * fraction:5.1f}% {text}", end="", file=sys.stderr, flush=True)
+            return
+        self._bar.n = int(1000 * min(max(fraction, 0.0), 1.0))
+        self._bar.set_postfix_str(text, refresh=False)
+        self._bar.refresh()
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("sample", help="uniform (flat-measure) samples of the force polytope by hit-and-run")
     add_model_options(p)
-    p.add_argument("--n", type=int, required=True, help="number of samples (rows), over all chains")
-    p.add_argument("--seed", type=int, required=True, help="random seed")
-    p.add_argument("--chains", type=int, default=4, help="independent chains (run as one batch)")
-    p.add_argument("--thin", type=int, default=None, help="hit-and-run steps per sample (default: the dimension)")
-    p.add_argument("--burn-in", type=int, default=None, help="steps per chain discarded first")
+    p.add_argument("--n", type=positive_int, default=None,
+                   help="number of samples (rows), over all chains (or use --ess)")
+    p.add_argument("--ess", type=positive_float, default=None,
+                   help="run until every force component has bulk ESS >= this and R-hat < 1.01")
+    p.add_argument("--max-samples", type=positive_int, default=None,
+                   help="with --ess: cap on the draws walked (default 2e6 at the starting thinning)")
+    p.add_argument("--seed", type=nonnegative_int, required=True, help="random seed")
+    p.add_argument("--chains", type=positive_int, default=4, help="independent chains (run as one batch)")
+    p.add_argument("--thin", type=positive_int, default=None, help="hit-and-run steps per sample (default: the dimension)")
+    p.add_argument("--burn-in", type=nonnegative_int, default=None, help="steps per chain discarded first")
     p.add_argument("--direction", choices=["coordinate", "random"], default="coordinate")
-    p.add_argument("--rounding", choices=["dikin", "covariance", "none"], default="dikin")
+    p.add_argument("--rounding", choices=["auto", "dikin", "covariance", "none"], default="auto",
+                   help="auto: dikin unless its predicted cost exceeds half the run")
+    p.add_argument("--threads", type=positive_int, default=None, help="sampler threads (default: the cores available)")
+    p.add_argument("--float64", action="store_true", help="write forces in float64 (default float32)")
+    out_kind = p.add_mutually_exclusive_group()
+    out_kind.add_argument("--reduced", action="store_true",
+                          help="write the hull coordinates w with x0 and the basis instead of the forces")
+    out_kind.add_argument("--stats-only", action="store_true",
+                          help="write means, standard deviations, P(f) and diagnostics, no draws")
+    prog = p.add_mutually_exclusive_group()
+    prog.add_argument("--progress", dest="progress", action="store_true", default=None, help="show a progress bar")
+    prog.add_argument("--no-progress", dest="progress", action="store_false")
     p.add_argument("--out", required=True, help="output .npz")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_sample)

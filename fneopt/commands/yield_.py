@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from fneopt.commands.common import add_model_options, load, print_json
+from fneopt.commands.common import add_model_options, check_cone, finite_float, load, positive_int, print_json
 from fneopt.errors import ModelError
 
 
@@ -20,9 +20,9 @@ def register(subparsers: Any) -> None:
                     "(45: sigma_xx = sigma_yy = p, sigma_xy = tau p).")
     add_model_options(p)
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--angle", type=float, default=None, help="angle of the major principal axis from x, degrees "
+    g.add_argument("--angle", type=finite_float, default=None, help="angle of the major principal axis from x, degrees "
                    "(default 45)")
-    g.add_argument("--scan", type=int, default=None, metavar="K", help="tau_m at K equally spaced angles in [0, 180) "
+    g.add_argument("--scan", type=positive_int, default=None, metavar="K", help="tau_m at K equally spaced angles in [0, 180) "
                    "(warm-started), with their minimum and mean")
     p.add_argument("--frame", default=None, help="principal frame: d x d numbers, row by row, whose columns are the "
                    "axes; the shear acts in the plane of the first two (default identity)")
@@ -47,17 +47,12 @@ def _frame(text: str | None, dim: int) -> np.ndarray | None:
 
 
 def cmd_yield(args: argparse.Namespace) -> int:
-    from fneopt.model import ConeApproximation
     from fneopt.shear import build_shear_model, friction_label, max_shear, shear_scan
 
     if args.stress is not None:
         raise ModelError("yield imposes sigma = p (I + tau D): give --pressure (or nothing), not --stress")
     net = load(args.network)
-    cone = None
-    if args.cone:
-        kind, _, k = args.cone.partition("-")
-        cone = ConeApproximation(kind, int(k) if k else 0) if kind != "exact" else ConeApproximation()
-    model = build_shear_model(net, mu=args.mu, pressure=args.pressure, cone=cone)
+    model = build_shear_model(net, mu=args.mu, pressure=args.pressure, cone=check_cone(args.cone, net, args.mu))
     frame = _frame(args.frame, net.dim)
     context = {"contacts": model.input_contacts, "load_bearing_contacts": model.n_contacts,
                "pruning": str(model.prune_report)}

@@ -64,6 +64,11 @@ def load_network(path: PathLike) -> Network:
         A ``.json`` file, a folder with ``grains.csv`` and ``contacts.csv``, or a
         ``[prefix]grains.csv`` path.
 
+    Returns
+    -------
+    Network
+        The validated network, contact ids in file order.
+
     Raises
     ------
     NetworkError
@@ -90,6 +95,11 @@ def save_network(net: Network, path: PathLike) -> None:
 
     A path without extension (or an existing folder) is a folder: it is created if needed and
     receives ``grains.csv`` and ``contacts.csv``.
+
+    Returns
+    -------
+    None
+        The file (or the CSV pair in a folder) is written.
 
     Raises
     ------

@@ -23,7 +23,13 @@ from fneopt.network import Network
 
 
 def groove(opening_deg: float = 90.0, weight: float = 1.0) -> Network:
-    """The ball-in-a-groove network; ``opening_deg`` is the angle between the walls (0 < it < 180)."""
+    """The ball-in-a-groove network; ``opening_deg`` is the angle between the walls (0 < it < 180).
+
+    Returns
+    -------
+    Network
+        One ball under its weight between two fixed walls.
+    """
     if not (0.0 < float(opening_deg) < 180.0):
         raise ModelError(f"groove opening angle must be between 0 and 180 degrees, got {opening_deg!r}")
     if not np.isfinite(weight) or weight <= 0:
@@ -46,7 +52,13 @@ def groove(opening_deg: float = 90.0, weight: float = 1.0) -> Network:
 
 
 def groove_bounds(opening_deg: float, weight: float, mu: float) -> dict[str, tuple[float, float]]:
-    """Closed-form (min, max) of fn and ft at both contacts; see the module docstring."""
+    """Closed-form (min, max) of fn and ft at both contacts; see the module docstring.
+
+    Returns
+    -------
+    dict
+        The closed-form bounds of the two wall contacts.
+    """
     a = np.radians(opening_deg) / 2
     s, c = np.sin(a), np.cos(a)
     if mu == 0:

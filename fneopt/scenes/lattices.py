@@ -21,6 +21,11 @@ def triangular(L: int) -> Network:
     The cell is spanned by L a1 and L a2 with a1 = (1, 0) and a2 = (1/2, sqrt(3)/2), so that all
     three bond families form closed lines of L bonds (an orthorhombic cell would give the two
     inclined families lines of 2L bonds and break the symmetry between families).
+
+    Returns
+    -------
+    Network
+        The periodic lattice (equal grains, no grain loads).
     """
     _check_size("triangular", L, 3)
     a1 = np.array([1.0, 0.0])
@@ -36,7 +41,13 @@ def triangular(L: int) -> Network:
 
 
 def square(L: int) -> Network:
-    """Periodic L x L square lattice, N = L^2, z = 4 (isostatic without friction)."""
+    """Periodic L x L square lattice, N = L^2, z = 4 (isostatic without friction).
+
+    Returns
+    -------
+    Network
+        The periodic lattice (equal grains, no grain loads).
+    """
     _check_size("square", L, 3)
     m, k = np.meshgrid(np.arange(L), np.arange(L), indexing="xy")
     pos = np.column_stack([m.ravel(), k.ravel()]).astype(float)
@@ -45,7 +56,13 @@ def square(L: int) -> Network:
 
 
 def simple_cubic(L: int) -> Network:
-    """Periodic L x L x L simple cubic lattice, N = L^3, z = 6."""
+    """Periodic L x L x L simple cubic lattice, N = L^3, z = 6.
+
+    Returns
+    -------
+    Network
+        The periodic lattice (equal grains, no grain loads).
+    """
     _check_size("simple-cubic", L, 3)
     g = np.arange(L)
     pos = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1).T.astype(float)
@@ -54,7 +71,13 @@ def simple_cubic(L: int) -> Network:
 
 
 def fcc(L: int) -> Network:
-    """Periodic fcc crystal of L^3 cubic cells (N = 4 L^3), nearest-neighbour distance 1, z = 12."""
+    """Periodic fcc crystal of L^3 cubic cells (N = 4 L^3), nearest-neighbour distance 1, z = 12.
+
+    Returns
+    -------
+    Network
+        The periodic lattice (equal grains, no grain loads).
+    """
     _check_size("fcc", L, 2)
     a = np.sqrt(2.0)
     basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])

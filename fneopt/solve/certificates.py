@@ -149,6 +149,11 @@ def variable_box(model: ForceModel) -> VariableBox:
     ``0 <= fn_c <= W / a~_c``. Contacts with ``a~_c <= 0`` (normals far from their branch
     vectors), and every contact of an open network loaded through grain loads, get no finite
     bound: the box says so (``inf``) rather than guess.
+
+    Returns
+    -------
+    VariableBox
+        Bounds of every scaled variable and where they came from.
     """
     m, n = model.n_contacts, model.n_vars
     rho = section_radius(model)
@@ -248,6 +253,11 @@ def dual_infeasibility(model: ForceModel, c, y, z=None) -> float:
     0 for exact dual feasibility. A simplex answer is optimal by its solver's own standard when this
     is within the solver's dual feasibility tolerance; the certified bound (:func:`upper_bound`)
     pays ``U_c`` times it per contact, which grows with the size of the network.
+
+    Returns
+    -------
+    float
+        The largest wrong-sign reduced cost (scaled units); 0 for exact dual feasibility.
     """
     C, _ = _as_rows(c)
     Y, _ = _as_rows(y)
