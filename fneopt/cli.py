@@ -12,7 +12,16 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from fneopt.commands.common import add_model_options, load, model_from_args, print_json
+from fneopt.commands.common import (
+    ArgumentParser,
+    add_model_options,
+    load,
+    model_from_args,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    print_json,
+)
 from fneopt.errors import FneoptError, InfeasibleError, ModelError, NetworkError, SolverError, VerificationError
 
 #: modules under fneopt/commands/ that add a subcommand through ``register(subparsers)``
@@ -52,11 +61,11 @@ def cmd_info(args: argparse.Namespace) -> int:
     net = load(args.network)
     model = model_from_args(args, net)
     fs = force_space(model)
-    info = fs.as_dict()
+    info = {"status": "ok", "n_solves": None, **fs.as_dict()}
     info["pruning"] = str(model.prune_report)
     info["model"] = model.summary()
     if args.json:
-        print_json(info)
+        print_json(info, {"n_solves": "not counted", "residuals": "no force network is computed"})
     else:
         print(f"{net.source}: {fs.grains} grains, {fs.contacts} contacts ({'periodic' if net.periodic else 'open'}, "
               f"d = {net.dim})")
@@ -103,28 +112,28 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fneopt", description="Force network ensembles as convex optimisation.")
+    parser = ArgumentParser(prog="fneopt", description="Force network ensembles as convex optimisation.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("demo", help="run the main job on built-in scenes and print a summary")
-    p.add_argument("--L", type=int, default=10, help="triangular lattice size")
-    p.add_argument("--n", type=int, default=300, help="grains of the frictionless jammed packing")
-    p.add_argument("--n-frictional", type=int, default=80, help="grains of the frictional jammed packing")
-    p.add_argument("--pressure", type=float, default=1e-2)
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--L", type=positive_int, default=10, help="triangular lattice size")
+    p.add_argument("--n", type=positive_int, default=300, help="grains of the frictionless jammed packing")
+    p.add_argument("--n-frictional", type=positive_int, default=80, help="grains of the frictional jammed packing")
+    p.add_argument("--pressure", type=positive_float, default=1e-2, help="pressure of the jammed packings")
+    p.add_argument("--seed", type=nonnegative_int, default=1, help="random seed of the jammed packings")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("scene", help="write a built-in scene to a network file")
     p.add_argument("name", choices=["triangular", "square", "fcc", "simple-cubic", "groove", "jammed"])
-    p.add_argument("--L", type=int, default=10, help="lattice size")
-    p.add_argument("--n", type=int, default=500, help="jammed: number of grains")
-    p.add_argument("--dim", type=int, default=2, help="jammed: dimension (2, 3, 4)")
+    p.add_argument("--L", type=positive_int, default=10, help="lattice size")
+    p.add_argument("--n", type=positive_int, default=500, help="jammed: number of grains")
+    p.add_argument("--dim", type=int, choices=(2, 3, 4), default=2, help="jammed: dimension (2, 3, 4)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--pressure", type=float, default=None, help="jammed: target pressure")
-    g.add_argument("--phi", type=float, default=None, help="jammed: packing fraction")
-    p.add_argument("--seed", type=int, default=0, help="jammed: random seed")
-    p.add_argument("--opening", type=float, default=90.0, help="groove: opening angle between the walls, degrees")
-    p.add_argument("--weight", type=float, default=1.0, help="groove: weight of the ball")
+    g.add_argument("--pressure", type=positive_float, default=None, help="jammed: target pressure")
+    g.add_argument("--phi", type=positive_float, default=None, help="jammed: packing fraction")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="jammed: random seed")
+    p.add_argument("--opening", type=positive_float, default=90.0, help="groove: opening angle between the walls, degrees")
+    p.add_argument("--weight", type=positive_float, default=1.0, help="groove: weight of the ball")
     p.add_argument("--out", required=True, help="output file (.json, or a folder for the CSV pair)")
     p.set_defaults(func=cmd_scene)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 
+from fneopt.commands.common import nonnegative_float, nonnegative_int, positive_float, positive_int
 from fneopt.io.lammps import parse_column_mapping
 
 
@@ -58,7 +59,7 @@ def cmd_scene_lammps(args: argparse.Namespace) -> int:
 def _dump_options(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--grains", required=True, help="dump custom file of the grains (id, x, y, z, radius)")
     p.add_argument("--contacts", required=True, help=f"dump local file of the contacts ({what})")
-    p.add_argument("--timestep", type=int, default=None, help="snapshot to read (default: the last)")
+    p.add_argument("--timestep", type=nonnegative_int, default=None, help="snapshot to read (default: the last)")
     p.add_argument("--dim", type=int, choices=(2, 3), default=None, help="2 or 3 (default: 2 when every z is equal)")
     p.add_argument("--grain-columns", default=None, help="map names to header columns: id=ID,radius=c_r,...")
     p.add_argument("--contact-columns", default=None, help="map names to header columns: patom1=c_a[1],...")
@@ -84,13 +85,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     q.set_defaults(func=cmd_import)
 
     p = subparsers.add_parser("scene-lammps", help="make a frictional packing with LAMMPS (needs fneopt[lammps])")
-    p.add_argument("--n", type=int, default=500, help="number of grains")
+    p.add_argument("--n", type=positive_int, default=500, help="number of grains")
     p.add_argument("--dim", type=int, choices=(2, 3), default=2)
-    p.add_argument("--mu", type=float, default=0.5, help="DEM friction coefficient")
-    p.add_argument("--pressure", type=float, default=0.1, help="target pressure (LAMMPS lj units, k_n = 1000)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--ke", type=float, default=1e-16, help="kinetic energy per grain that counts as rest")
-    p.add_argument("--timeout", type=float, default=900.0, help="seconds before LAMMPS is stopped")
+    p.add_argument("--mu", type=nonnegative_float, default=0.5, help="DEM friction coefficient")
+    p.add_argument("--pressure", type=positive_float, default=0.1, help="target pressure (LAMMPS lj units, k_n = 1000)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed")
+    p.add_argument("--ke", type=positive_float, default=1e-16, help="kinetic energy per grain that counts as rest")
+    p.add_argument("--timeout", type=positive_float, default=900.0, help="seconds before LAMMPS is stopped")
     p.add_argument("--workdir", default=None, help="keep the LAMMPS files in this folder")
     p.add_argument("--out", required=True, help="output network file")
     p.set_defaults(func=cmd_scene_lammps)
