@@ -418,16 +418,42 @@ def test_cli_sample_writes_npz(tmp_path, capsys):
     assert main(["sample", str(path), "--n", "300", "--seed", "4", "--chains", "3", "--out", str(out), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     data = np.load(out)
-    m = 3 * 16 + 1
-    assert data["fn"].shape == (300, m) and data["chain"].shape == (300,)
-    assert np.all(data["fn"][:, -1] == 0)  # the pruned rattler contact
-    assert np.isnan(data["ess_fn"][-1]) and np.all(np.isfinite(data["ess_fn"][:-1]))
+    m = 3 * 16                                      # load-bearing contacts only: the rattler's is left out
+    assert data["fn"].shape == (300, m) and data["fn"].dtype == np.float32 and data["chain"].shape == (300,)
+    assert sorted(data["contact"]) == list(range(m)) and np.all(np.isfinite(data["ess_fn"]))
     assert "ft" not in data and summary["samples"] == 300 and summary["chains"] == 3
+    assert {"reduce", "centre", "rounding", "sampling", "diagnostics", "output"} <= set(summary["timings"])
     out2 = tmp_path / "fric.npz"
-    assert main(["sample", str(path), "--n", "60", "--seed", "4", "--mu", "0.3", "--out", str(out2)]) == 0
+    assert main(["sample", str(path), "--n", "60", "--seed", "4", "--mu", "0.3", "--out", str(out2), "--float64"]) == 0
     fric = np.load(out2)
-    assert fric["ft"].shape == (60, m, 1) and fric["rhat_ft"].shape == (m, 1)
+    assert fric["ft"].shape == (60, m, 1) and fric["rhat_ft"].shape == (m, 1) and fric["fn"].dtype == np.float64
     assert "ESS" in capsys.readouterr().out
+
+
+def test_cli_sample_reduced_stats_only_and_ess(tmp_path, capsys):
+    from fneopt.io import save_network
+
+    path = tmp_path / "net.json"
+    save_network(triangular(4), str(path))
+    red, stats_out, full = (tmp_path / f"{k}.npz" for k in ("red", "stats", "full"))
+    args = ["sample", str(path), "--n", "400", "--seed", "2", "--pressure", "1", "--mu", "0.3"]
+    assert main(args + ["--out", str(full), "--float64"]) == 0
+    assert main(args + ["--out", str(red), "--reduced"]) == 0
+    assert main(args + ["--out", str(stats_out), "--stats-only"]) == 0
+    f, r, s = np.load(full), np.load(red), np.load(stats_out)
+    x = r["x0"] + r["w"].astype(float) @ r["basis"].T
+    m = f["fn"].shape[1]
+    assert np.max(np.abs(x[:, :m] * r["force_scale"] - f["fn"])) < 1e-5 * np.abs(f["fn"]).max()
+    assert "fn" not in s and "w" not in s
+    assert np.allclose(s["fn_mean"], f["fn"].mean(axis=0)) and np.allclose(s["ft_std"], f["ft"].std(axis=0, ddof=1))
+    assert s["pf_density"].shape == (50,)
+    out = tmp_path / "ess.npz"
+    capsys.readouterr()
+    assert main(["sample", str(path), "--ess", "200", "--seed", "2", "--out", str(out), "--json", "--no-progress"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["min_ess"] >= 200 and summary["max_rhat"] < 1.01 and summary["status"] == "ok"
+    assert main(["sample", str(path), "--seed", "2", "--out", str(out)]) != 0
+    assert "--n" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------------------- references (hopsy)
