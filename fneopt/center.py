@@ -1,4 +1,4 @@
-"""The Chebyshev centre of a force polytope within its affine hull (design.md section 2).
+"""The Chebyshev centre of a force polytope within its affine hull (docs/conventions.md).
 
 The largest Euclidean ball, of dimension ``N_w`` minus the implicit equalities, that fits inside
 the feasible set. With ``x = x0 + B w`` (:mod:`fneopt.polytope`, ``B`` orthonormal), a

@@ -12,7 +12,7 @@ says is trusted: each answer is turned into a certified interval by :mod:`fneopt
   ``min x_k`` the smallest).
 
 The exact value lies in ``[max_lower, max_upper]`` (``[min_lower, min_upper]``) whatever the
-solver did, even when it reports an infeasible point as solved (design.md section 8). The
+solver did, even when it reports an infeasible point as solved (OSQP at loose tolerances). The
 reported ``max`` / ``min`` is the solver's value clipped into its interval (clipping cannot move
 it away from the exact value), and ``error_bound`` is the largest distance from a reported value
 to the far end of its interval: a certified bound of the error of every reported figure.

@@ -1,6 +1,6 @@
 """The contact network: an immutable, validated description of grains and contacts.
 
-Conventions (see ``shared/design.md`` section 1):
+Conventions (see docs/conventions.md):
 
 - contact ``c`` joins grains ``i[c]`` and ``j[c]``; the branch vector ``r_c = x_j - x_i`` is taken
   as the minimum image in a periodic box;

@@ -4,7 +4,7 @@ At fixed pressure ``p`` the imposed stress is ``sigma(tau) = p (I + tau D)`` wit
 traceless unit shear ``D = u u^T - v v^T``: ``u`` is the major principal axis, ``v`` the minor
 one, and every other principal axis keeps the principal stress ``p``. So the principal stresses
 are ``s1 = p (1 + tau)``, ``s_min = p (1 - tau)`` and ``tau = (s1 - s_min) / (s1 + s_min)``
-(design.md section 1; compressive stress is positive).
+(docs/conventions.md; compressive stress is positive).
 
 The axes lie in the plane of the first two columns ``f0, f1`` of a principal frame (an
 orthogonal d x d matrix, default identity): ``u = cos(phi) f0 + sin(phi) f1`` and

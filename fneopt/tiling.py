@@ -9,7 +9,7 @@ periodic cell the tiling is periodic with the cell vectors ``J_a = R sigma R^T L
 cell vectors, ``sigma`` the stress), so the tiles of one cell cover an area
 ``|det(J_1, J_2)| = V det(sigma)`` (Tighe, van Eerd and Vlugt, PRL 100, 238001 (2008)).
 
-Conventions (``shared/design.md``): the force of contact c on j is ``fn_c n_c``; grain g feels
+Conventions (docs/conventions.md): the force of contact c on j is ``fn_c n_c``; grain g feels
 ``-fn_c u_c`` from contact c, ``u_c`` the unit vector from g towards its neighbour (``n_c`` for
 ``g = i``, ``-n_c`` for ``g = j``). Tile edges of grain g are ``e_k = R(-fn_k u_k)`` in increasing
 angle of ``u_k``; the tile's area (shoelace, counter-clockwise positive) is the quadratic form

@@ -1,4 +1,4 @@
-"""Exact references: lattices and the ball in a groove (design.md section 3)."""
+"""Exact references: lattices and the ball in a groove (README, "Exact checks the tests hold")."""
 
 from __future__ import annotations
 

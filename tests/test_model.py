@@ -105,7 +105,7 @@ def test_shear_no_contact_carries_is_infeasible():
 
 
 def test_infeasible_load_from_the_solver_names_the_rows():
-    # frictionless networks cannot carry tau > 1 (design.md section 3)
+    # frictionless networks cannot carry tau > 1 (README, "Exact checks the tests hold")
     p = 1.0
     model = build_model(triangular(4), stress=[p, p, 1.05 * p])
     with pytest.raises(InfeasibleError) as info:

@@ -1,6 +1,6 @@
 """Reader and writer of a network as a CSV pair: ``grains.csv`` and ``contacts.csv``.
 
-The columns are the fields of the JSON format (``shared/design.md`` section 4) flattened, with
+The columns are the fields of the JSON format (docs/file-format.md) flattened, with
 the axes named ``x, y`` (d = 2), ``x, y, z`` (d = 3) and ``x, y, z, w`` (d = 4); the dimension is
 given by the position columns present. Higher dimensions need the JSON format.
 

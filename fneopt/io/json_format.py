@@ -1,4 +1,4 @@
-"""Reader and writer of the JSON network format ``fneopt-network/1`` (``shared/design.md`` section 4).
+"""Reader and writer of the JSON network format ``fneopt-network/1`` (docs/file-format.md).
 
 A document looks like this (``#`` comments are not part of the format)::
 

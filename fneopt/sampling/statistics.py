@@ -183,7 +183,7 @@ def angle_resolved(fn: np.ndarray, network: Network, chain: np.ndarray | None = 
     """f(phi), its Fourier coefficients tau and b2, and P_phi(f) (2D networks).
 
     The fit model ``f(phi) = a0 + 2 tau sin 2phi - b2 cos 4phi`` has the major stress axis at
-    45 degrees for tau > 0 (the imposed-shear convention of design.md section 1); tau is the
+    45 degrees for tau > 0 (the imposed-shear convention of docs/conventions.md); tau is the
     force anisotropy, b2 the fourfold (lattice) modulation.
     """
     if network.dim != 2:

@@ -1,7 +1,7 @@
 """HiGHS (highspy): one model, many objectives, each re-solve hot-started from the last basis.
 
 After a cost change the previous basis stays primal feasible, so primal simplex can continue
-from it (design.md section 8 measured 7x on FVA-like LPs); here dual was faster on LPs with many
+from it (measured 7x on FVA-like LPs); here dual was faster on LPs with many
 inequality rows, so the re-solve strategy is an option (``SolverOptions.simplex``).
 """
 

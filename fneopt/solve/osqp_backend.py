@@ -1,6 +1,6 @@
 """OSQP: first-order ADMM with solution polishing. LPs only (P = 0).
 
-OSQP can call an infeasible point 'solved' on LPs at loose tolerances (design.md section 8);
+OSQP can call an infeasible point 'solved' on LPs at loose tolerances (measured on jammed packings, see OsqpBackend);
 every result is verified by the caller, and fast modes report the measured error.
 """
 
