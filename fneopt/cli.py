@@ -1,4 +1,4 @@
-"""The ``fneopt`` command line (design.md section 5).
+"""The ``fneopt`` command line (docs/cli.md).
 
 Every command that builds a model takes ``--mu``, ``--pressure`` or ``--stress`` and ``--solver``.
 Errors print one line ``fneopt: error: ...`` on stderr and exit with status 2 (bad input or
