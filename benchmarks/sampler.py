@@ -1,33 +1,32 @@
-"""Effective samples per second of fneopt's sampler against hopsy's coordinate hit-and-run.
+"""Effective samples per second of fneopt's sampler, as a whole process, against hopsy's sampling loop.
 
-ESS/s = (minimum over all force components of the bulk ESS) / (wall time of the whole process:
-hull reduction, start point, rounding, sampling, diagnostics). Both samplers get the same reduced
-polytope ``G w <= h`` (fneopt's hull reduction, timed once and added to both), the same number of
-draws and the same thinning (one sweep, ``dim`` steps, per draw); the same ESS estimator
-(:func:`fneopt.sampling.diagnostics.ess_bulk`) is applied to both, on the full-space variables
-(fneopt's time also includes its split R-hat, which hopsy's row does not compute).
+ESS is the minimum over all force components (every contact's fn, and ft when frictional) of the
+bulk ESS (:func:`fneopt.sampling.diagnostics.ess_bulk`, the same estimator for both). Timing:
 
-Compilation is not counted for either: hopsy's C++ is compiled at install time and its import is
-outside the timer; fneopt's numba kernel is compiled on first use and cached on disk
-(``cache=True``), so it is warmed once before the timers start, and the seconds that took
-(compile on a fresh install, or loading the cache) are printed.
+- fneopt: the whole pipeline a user runs, ``sample(model, ess=E, seed=s)`` (hull reduction,
+  Chebyshev centre, rounding choice and rounding, burn-in, sampling until min bulk ESS >= E and
+  max R-hat < 1.01, diagnostics) plus writing the draws (fn and ft, float32) to an npz;
+- hopsy: its sampling loop only, ``hopsy.sample`` of 4 chains with thinning ``dim`` on fneopt's
+  reduced polytope ``G w <= h``. Its setup (``hopsy.setup``) and rounding (``hopsy.round``,
+  PolyRound: 110 s at dimension 79 here) are excluded; the rounded problem is built once per case
+  and reused for every seed. hopsy samples polytopes only: the 3D case (second-order cones) has no
+  hopsy row.
 
-    .venv/bin/python benchmarks/sampler.py [--quick] [--no-hopsy-rounding] [--hopsy-round-max-dim D] [--draws N]
+Compilation is not counted for either (numba's cache is loaded once before the timers, as
+hopsy's C++ is compiled at install time). Every row is run with ``--seeds`` seeds and the medians
+are printed; the ratio line is fneopt's median ESS/s over the better hopsy row's, measured in the
+same run (the machine is shared: compare ratios, not absolute figures).
 
-Every row is run with ``--seeds`` seeds (default 3; ESS of one run scatters by ~15 %) and the
-median ESS, seconds and ESS/s are printed. The last line per case is the ratio of the median
-ESS/s of fneopt's default call (``sample(model, n, seed=...)``:
-4 chains, Dikin rounding, coordinate directions, compiled kernel) to hopsy's best row.
-hopsy is optional (``pip install -e .[hopsy]``); without it only fneopt's figures are printed.
-Set OPENBLAS_NUM_THREADS=1 on a shared machine: oversubscribed BLAS threads slow the dense
-factorisations by orders of magnitude.
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/sampler.py [--quick] [--ess E] [--hopsy-draws N]
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -39,95 +38,87 @@ from fneopt.sampling.sampler import sample
 from fneopt.scenes import triangular
 from fneopt.scenes.jammed import jammed
 
-#: fneopt rows: (label, chains, rounding, engine); the first is the default call
-FNEOPT_ROWS = (
-    ("fneopt default (4 chains, dikin)", 4, "dikin", "numba"),
-    ("fneopt 4 chains, none", 4, "none", "numba"),
-    ("fneopt 16 chains, dikin", 16, "dikin", "numba"),
-    ("fneopt 64 chains, dikin", 64, "dikin", "numba"),
-    ("fneopt 4 chains, dikin, numpy engine", 4, "dikin", "numpy"),
-)
-
 
 def cases(quick: bool):
-    yield "triangular L=6, frictionless", build_model(triangular(6))
-    net = jammed(60 if quick else 100, 2, pressure=1e-2, seed=3)
-    yield f"jammed 2D N={net.n_grains}, frictionless", build_model(net)
-    yield f"jammed 2D N={net.n_grains}, mu=0.5", build_model(net, mu=0.5)
+    """(name, model) of the benchmark cases (issue 13)."""
+    yield "jammed 2D N=300, frictionless", build_model(jammed(300, 2, pressure=1e-2, seed=1))
+    if not quick:
+        yield "jammed 2D N=1000, frictionless", build_model(jammed(1000, 2, pressure=1e-2, seed=1))
+    yield "jammed 2D N=300, mu=0.5", build_model(jammed(300, 2, pressure=1e-2, seed=1), mu=0.5)
+    yield "jammed 3D N=200, mu=0.5 (cones)", build_model(jammed(200, 3, pressure=1e-2, seed=1), mu=0.5)
+    yield "triangular L=10, frictionless", build_model(triangular(10))
 
 
 def median_of(runs: list[dict]) -> dict:
     return {key: float(np.median([r[key] for r in runs])) for key in runs[0]}
 
 
-def run_fneopt(model, poly, t_reduce: float, draws: int, chains: int, rounding: str, engine: str, seed: int) -> dict:
+def run_fneopt(model, ess: float, seed: int, out: Path) -> dict:
+    start = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MixingWarning)
-        res = sample(model, draws, seed=seed, chains=chains, rounding=rounding, reduced=poly, engine=engine)
-    seconds = res.seconds + t_reduce
-    return {"ess": res.diagnostics.min_ess, "seconds": seconds, "ess_per_s": res.diagnostics.min_ess / seconds}
+        res = sample(model, seed=seed, ess=ess)
+    fn, ft = res.load_bearing_forces(np.float32)
+    np.savez(out, fn=fn, **({} if ft is None else {"ft": ft}), chain=res.chain)
+    seconds = time.perf_counter() - start
+    t = res.timings
+    return {"ess": res.diagnostics.min_ess, "seconds": seconds, "ess_per_s": res.diagnostics.min_ess / seconds,
+            "startup": t["reduce"] + t["centre"] + t["rounding"], "rows": float(res.w.shape[0])}
 
 
-def run_hopsy(poly, t_reduce: float, draws: int, chains: int, rounding: bool, seed: int) -> dict:
+def run_hopsy(problem, poly, draws: int, seed: int) -> dict:
     import hopsy
 
+    mcs, rngs = hopsy.setup(problem, seed, n_chains=4)
     start = time.perf_counter()
-    problem = hopsy.Problem(poly.G, poly.h)
-    if rounding:
-        problem = hopsy.round(problem)
-    mcs, rngs = hopsy.setup(problem, seed, n_chains=chains)
-    _, w = hopsy.sample(mcs, rngs, n_samples=draws // chains, thinning=poly.dim)
+    _, w = hopsy.sample(mcs, rngs, n_samples=draws, thinning=poly.dim)
+    seconds = time.perf_counter() - start
     ess = float(np.nanmin(ess_bulk(poly.to_full(w))))
-    seconds = time.perf_counter() - start + t_reduce
-    return {"ess": ess, "seconds": seconds, "ess_per_s": ess / seconds}
+    return {"ess": ess, "seconds": seconds, "ess_per_s": ess / seconds, "startup": 0.0, "rows": 4.0 * draws}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="smaller packing and fewer draws")
-    ap.add_argument("--draws", type=int, default=None, help="draws per sampler and case (default 8000; quick 4000)")
-    ap.add_argument("--no-hopsy-rounding", action="store_true", help="skip hopsy.round (PolyRound; slow)")
+    ap.add_argument("--quick", action="store_true", help="skip the N=1000 case and use one seed")
+    ap.add_argument("--ess", type=float, default=400.0, help="fneopt's ESS target (default 400)")
+    ap.add_argument("--hopsy-draws", type=int, default=4000, help="hopsy draws per chain (default 4000)")
     ap.add_argument("--hopsy-round-max-dim", type=int, default=100,
-                    help="skip hopsy.round above this dimension (PolyRound took 486 s at 147 here)")
-    ap.add_argument("--no-numpy-engine", action="store_true", help="skip the numpy-engine row (slow)")
+                    help="skip hopsy.round above this dimension (PolyRound took 110 s at 79 here)")
     ap.add_argument("--seed", type=int, default=1, help="first seed")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per row (medians are printed)")
     args = ap.parse_args()
-    draws = args.draws or (4000 if args.quick else 8000)
-    seeds = range(args.seed, args.seed + max(1, args.seeds))
+    seeds = range(args.seed, args.seed + (1 if args.quick else max(1, args.seeds)))
     try:
-        import hopsy  # noqa: F401
+        import hopsy
         have_hopsy = True
     except ImportError:
         have_hopsy = False
         print("hopsy not installed: fneopt only (pip install -e .[hopsy])")
-    print(f"numba kernel warmed before timing (not counted, like hopsy's import): {warm_up():.2f} s")
-    print(f"medians over {len(seeds)} seed(s), {draws} draws per run, thinning = dim")
-    print(f"{'case':34s} {'dim':>4s} {'sampler':38s} {'min ESS':>8s} {'seconds':>8s} {'ESS/s':>8s}")
-    for name, model in cases(args.quick):
-        t0 = time.perf_counter()
-        poly = reduce(model)
-        t_reduce = time.perf_counter() - t0
-        rows = []
-        for label, chains, rounding, engine in FNEOPT_ROWS:
-            if engine == "numpy" and args.no_numpy_engine:
-                continue
-            rows.append((label, median_of([run_fneopt(model, poly, t_reduce, draws, chains, rounding, engine, s)
-                                           for s in seeds])))
-        hopsy_rows = []
-        if have_hopsy:
-            hopsy_rows.append(("hopsy 4 chains, none",
-                               median_of([run_hopsy(poly, t_reduce, draws, 4, False, s) for s in seeds])))
-            if not args.no_hopsy_rounding and poly.dim <= args.hopsy_round_max_dim:
-                hopsy_rows.append(("hopsy 4 chains, round",
-                                   median_of([run_hopsy(poly, t_reduce, draws, 4, True, s) for s in seeds])))
-        for label, r in rows + hopsy_rows:
-            print(f"{name:34s} {poly.dim:4d} {label:38s} {r['ess']:8.1f} {r['seconds']:8.2f} {r['ess_per_s']:8.1f}",
-                  flush=True)
-        if hopsy_rows:
-            best = max(hopsy_rows, key=lambda lr: lr[1]["ess_per_s"])
-            print(f"{name:34s} {poly.dim:4d} fneopt default / {best[0]}: {rows[0][1]['ess_per_s'] / best[1]['ess_per_s']:.1f}x",
-                  flush=True)
+    print(f"numba kernel cache loaded before timing (not counted, like hopsy's build): {warm_up():.2f} s")
+    print(f"medians over {len(seeds)} seed(s); fneopt: whole process to ESS {args.ess:g} and R-hat < 1.01; "
+          f"hopsy: sampling loop, 4 x {args.hopsy_draws} draws, thinning dim")
+    print(f"{'case':34s} {'dim':>5s} {'sampler':28s} {'min ESS':>8s} {'seconds':>8s} {'start-up':>8s} {'ESS/s':>8s}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, model in cases(args.quick):
+            poly = reduce(model)
+            rows = [("fneopt sample(ess=...)", median_of([run_fneopt(model, args.ess, s, Path(tmp) / "o.npz")
+                                                         for s in seeds]))]
+            hopsy_rows = []
+            if have_hopsy and not len(poly.cones):
+                problem = hopsy.Problem(poly.G, poly.h)
+                hopsy_rows.append(("hopsy, no rounding",
+                                   median_of([run_hopsy(problem, poly, args.hopsy_draws, s) for s in seeds])))
+                if poly.dim <= args.hopsy_round_max_dim:
+                    rounded = hopsy.round(problem)
+                    hopsy_rows.append(("hopsy, hopsy.round",
+                                       median_of([run_hopsy(rounded, poly, args.hopsy_draws, s) for s in seeds])))
+            for label, r in rows + hopsy_rows:
+                print(f"{name:34s} {poly.dim:5d} {label:28s} {r['ess']:8.1f} {r['seconds']:8.2f} {r['startup']:8.2f} "
+                      f"{r['ess_per_s']:8.1f}", flush=True)
+            if hopsy_rows:
+                best = max(hopsy_rows, key=lambda lr: lr[1]["ess_per_s"])
+                print(f"{name:34s} {poly.dim:5d} ratio fneopt / best hopsy ({best[0]}): "
+                      f"{rows[0][1]['ess_per_s'] / best[1]['ess_per_s']:.2f}x", flush=True)
 
 
 if __name__ == "__main__":

@@ -475,6 +475,47 @@ def test_jammed_packing_moments_agree_with_hopsy():
     assert np.max(np.abs(ours.x[:, :m].std(axis=0) / std_ref - 1)) < 0.1
 
 
+def _se_of_std(x: np.ndarray, ess: np.ndarray) -> np.ndarray:
+    """Standard error of the standard deviation per column with ``ess`` effective draws (any kurtosis)."""
+    c = x - x.mean(axis=0)
+    m2, m4 = np.mean(c ** 2, axis=0), np.mean(c ** 4, axis=0)
+    return np.sqrt(np.maximum(m4 - m2 ** 2, 0.0) / (4.0 * m2 * ess))
+
+
+def test_ess_target_run_agrees_with_a_long_hopsy_run_within_4_standard_errors():
+    # issue 13: with ess=400 (stop at min bulk ESS 400 and R-hat < 1.01) every contact's mean and
+    # standard deviation agrees with a long hopsy reference within 4 combined standard errors;
+    # a frictional 2D packing (not one of benchmarks/sampler.py's cases)
+    hopsy = pytest.importorskip("hopsy")
+    from fneopt.polytope import reduce
+    from fneopt.scenes.jammed import jammed
+
+    model = build_model(jammed(30, 2, pressure=1e-2, seed=4), mu=0.3)
+    poly = reduce(model)
+    ours = quiet_sample(model, None, seed=13, ess=400, reduced=poly)
+    assert ours.diagnostics.min_ess >= 400 and ours.diagnostics.max_rhat < 1.01
+    # hopsy's own hit-and-run in fneopt's Dikin-rounded coordinates z (w = c + T z; hopsy.round
+    # takes 40 s even here): an independent walk of the same uniform measure
+    c = ours.center.w
+    T = ours.rounding.transform
+    chains, rngs = hopsy.setup(hopsy.Problem(poly.G @ T, poly.h - poly.G @ c), 13, n_chains=4)
+    _, z = hopsy.sample(chains, rngs, n_samples=10000, thinning=2 * poly.dim)
+    ref_draws = poly.to_full(c + z @ T.T)
+    ess_ref = ess_bulk(ref_draws)
+    assert np.nanmin(ess_ref) > 2000                       # the reference is 5x longer than the run it checks
+    ref = ref_draws.reshape(-1, poly.n_vars)
+    x = ours.x
+    live = np.flatnonzero(np.isfinite(ours.diagnostics.ess) & np.isfinite(ess_ref))
+    assert live.size >= 2 * model.n_contacts - 5
+    ess_ours = ours.diagnostics.ess[live]
+    x, ref, ess_ref = x[:, live], ref[:, live], ess_ref[live]
+    se_mean = np.sqrt(x.var(axis=0) / ess_ours + ref.var(axis=0) / ess_ref)
+    z_mean = np.abs(x.mean(axis=0) - ref.mean(axis=0)) / se_mean
+    se_std = np.sqrt(_se_of_std(x, ess_ours) ** 2 + _se_of_std(ref, ess_ref) ** 2)
+    z_std = np.abs(x.std(axis=0) - ref.std(axis=0)) / se_std
+    assert z_mean.max() < 4 and z_std.max() < 4, (z_mean.max(), z_std.max())
+
+
 # ---------------------------------------------------------------------------- export
 def test_export_npz_and_mps_round_trip(tmp_path):
     import highspy
