@@ -25,7 +25,8 @@ from fneopt.commands.common import (
 from fneopt.errors import FneoptError, InfeasibleError, ModelError, NetworkError, SolverError, VerificationError
 
 #: modules under fneopt/commands/ that add a subcommand through ``register(subparsers)``
-COMMAND_MODULES: tuple[str, ...] = ("bounds", "import_", "check", "yield_", "center", "sample", "export", "study", "response")
+COMMAND_MODULES: tuple[str, ...] = ("bounds", "import_", "check", "yield_", "center", "sample", "export", "study", "response",
+                                    "infer")
 
 EXIT_INPUT, EXIT_INFEASIBLE, EXIT_SOLVER = 2, 3, 4
 

@@ -5,6 +5,7 @@
     fneopt import lammps --grains grains.dump --contacts contacts.dump --out net.json
     fneopt import liggghts --grains grains.dump --contacts pairs.dump --out net.json
     fneopt import mercury run.fstat [--data run.data] [--periodic] --out net.json
+    fneopt import photoelastic --particles P --contacts C [--frame K] [--layout multiframe|perframe] --mu MU --out net.json
     fneopt scene-lammps --n 500 --dim 2 --mu 0.5 --pressure 0.1 --seed 1 --out net.json
 
 The network file keeps the DEM's contact forces (``contacts.force``: the force that i exerts on
@@ -42,6 +43,29 @@ def cmd_import(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_import_photoelastic(args: argparse.Namespace) -> int:
+    from fneopt.io import save_network
+    from fneopt.io.photoelastic import read_photoelastic
+
+    net = read_photoelastic(args.particles, args.contacts, frame=args.frame, layout=args.layout,
+                            particle_columns=parse_column_mapping(args.particle_columns, "--particle-columns"),
+                            contact_columns=parse_column_mapping(args.contact_columns, "--contact-columns"),
+                            mu=args.mu, pixel_size=args.pixel_size, walls=args.walls, force_on=args.force_on,
+                            tangent_sign=args.tangent_sign)
+    save_network(net, args.out)
+    meta = net.metadata["photoelastic"]
+    twice = sum(1 for c in meta["measurements"] if c > 1)
+    print(f"wrote {args.out}: {meta['disks']} disks, {net.n_contacts} contacts ({meta['wall_contacts']} with walls, "
+          f"walls {meta['walls']}; {twice} measured twice), frame {meta['frame']}")
+    check = meta.get("convention_check", {})
+    if check:
+        print(f"  rms imbalance / <|fn|>: force {check['force']:.3g}, torque {check['torque']:.3g}; force with the "
+              f"tangential sign flipped: {check['force_flipped']:.3g}")
+        if check["force_flipped"] < 0.5 * check["force"]:
+            print("  note: the opposite tangential sign balances the forces much better: check --tangent-sign")
+    return 0
+
+
 def cmd_scene_lammps(args: argparse.Namespace) -> int:
     from fneopt.io import save_network
     from fneopt.scenes.lammps_packing import lammps_packing
@@ -67,7 +91,8 @@ def _dump_options(p: argparse.ArgumentParser, what: str) -> None:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("import", help="read DEM output (LAMMPS, LIGGGHTS, MercuryDPM) into a network file")
+    p = subparsers.add_parser("import", help="read DEM output (LAMMPS, LIGGGHTS, MercuryDPM) or photoelastic "
+                              "measurements into a network file")
     engines = p.add_subparsers(dest="engine", required=True)
     q = engines.add_parser("lammps", help="dump custom (grains) + dump local of property/local and pair/local")
     _dump_options(q, "patom1 patom2 dist force fx fy fz p1 p2 p3 p4 p10 p11 p12")
@@ -83,6 +108,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     q.add_argument("--dim", type=int, choices=(2, 3), default=None, help="2 or 3 (default: from the .data header)")
     q.add_argument("--out", required=True, help="output network file")
     q.set_defaults(func=cmd_import)
+    q = engines.add_parser("photoelastic", help="photoelastic measurements: particle list + contact list with fn, ft")
+    q.add_argument("--particles", required=True, help="particle table (frame, id, x, y, radius, boundary_flag / x y r)")
+    q.add_argument("--contacts", required=True, help="contact table (frame, i, j, ft, fn / i j 0 ft fn)")
+    q.add_argument("--frame", type=int, default=None, help="frame to read (default: the only one)")
+    q.add_argument("--layout", choices=("multiframe", "perframe"), default="multiframe",
+                   help="multiframe: comma separated, frames, contacts listed twice; perframe: whitespace, one frame")
+    q.add_argument("--particle-columns", default=None, help="map names to columns: x=xpos,radius=3,...")
+    q.add_argument("--contact-columns", default=None, help="map names to columns: fn=Fn,ft=4,...")
+    q.add_argument("--mu", type=float, default=None, help="friction coefficient of the disks (kept in the file)")
+    q.add_argument("--pixel-size", type=float, default=1.0, help="length units per pixel (default 1: pixels)")
+    q.add_argument("--walls", choices=("fixed", "drop"), default="fixed",
+                   help="fixed: wall contacts against fixed wall grains (default); drop: remove them, boundary "
+                        "disks fixed")
+    q.add_argument("--force-on", choices=("i", "j"), default="i",
+                   help="which disk of a contact row the force acts on (default i: the fit of disk i)")
+    q.add_argument("--tangent-sign", type=int, choices=(1, -1), default=1,
+                   help="+1: ft > 0 turns disk i counter-clockwise (with --force-on i); -1: clockwise")
+    q.add_argument("--out", required=True, help="output network file")
+    q.set_defaults(func=cmd_import_photoelastic)
 
     p = subparsers.add_parser("scene-lammps", help="make a frictional packing with LAMMPS (needs fneopt[lammps])")
     p.add_argument("--n", type=positive_int, default=500, help="number of grains")
