@@ -44,6 +44,8 @@ NEWTON_ITERATIONS = 30
 STEPS_PER_ESS = 50
 #: with ``ess=N``: thin the recorded draws once their autocorrelation time exceeds this (draws)
 THIN_AT = 4.0
+#: with ``ess=N``: thinning keeps at least this many draws (all chains) per effective sample asked for
+KEEP_DRAWS = 4.0
 #: with ``ess=N``: largest growth of the run per round
 MAX_GROWTH = 4.0
 #: with ``ess=N``: default cap on recorded draws (all chains, at the base thinning)
@@ -432,8 +434,10 @@ def _run_to_ess(poly: ReducedPolytope, walker: HitAndRun, state, rng: np.random.
             return w, thin, steps, diag, diag_seconds
         n = w.shape[1]
         tau = chains * n / max(min_ess, 1.0)                  # autocorrelation time, in draws
-        if tau > THIN_AT:
-            f = int(tau // (THIN_AT / 2))
+        # thin only while at least KEEP_DRAWS x target draws stay (an early ESS is an underestimate:
+        # thinning by it would cap the ESS the kept draws can show at their number)
+        f = int(min(tau / (THIN_AT / 2), chains * n / (KEEP_DRAWS * target)))
+        if tau > THIN_AT and f >= 2:
             w = np.ascontiguousarray(w[:, (n - 1) % f::f])   # keep the newest draw: equal spacing goes on
             thin *= f
         growth = min(max(target / max(min_ess, 1.0) * 1.2, 1.25), MAX_GROWTH)
