@@ -428,7 +428,7 @@ def test_import_and_check_cli(tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["residuals"]["coulomb"] > 0.01 and report["worst"]["coulomb"].startswith("contact ")
     assert main(["bounds", str(out), "--mu", "0.5", "--stress", "measured", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["status"] == "optimal"
+    assert json.loads(capsys.readouterr().out)["status"] == "certified"
     mpath = write_mercury(_lattice("square"), lp_forces(_lattice("square"), 0.5), tmp_path)
     assert main(["import", "mercury", str(mpath), "--periodic", "--out", str(tmp_path / "m.json")]) == 0
     assert load_network(tmp_path / "m.json").recorded_force is not None
