@@ -93,8 +93,19 @@ class BoundsResult:
         """Rows of one component, indexed by contact id."""
         return self.table.xs(component, level="component")
 
+    @property
+    def n_solves(self) -> int:
+        """Optimisations run (the vocabulary of every other result)."""
+        return self.lps_solved
+
     def summary(self) -> dict[str, Any]:
+        """Alias of :meth:`as_dict`."""
+        return self.as_dict()
+
+    def as_dict(self) -> dict[str, Any]:
+        """The figures (everything but the table), JSON-ready."""
         return {
+            "n_solves": self.lps_solved,
             "eta_mean": self.eta_mean,
             "eta_mean_by_component": self.eta_mean_by_component,
             "undefined_eta": self.undefined_eta,
@@ -296,7 +307,7 @@ def _lp_options(model: ForceModel, backend: str, options: SolverOptions | None) 
 def _fallback_session(model: ForceModel, failed: str, options: SolverOptions | None, cache: list):
     """A cold session of another backend for objectives the first one could not finish (one per sweep).
 
-    The choice is the sampler's (:func:`fneopt.sampling.polytope.fallback_backend`): LPs go to HiGHS
+    The choice is the sampler's (:func:`fneopt.polytope.fallback_backend`): LPs go to HiGHS
     (with the caller's options), cones, or LPs HiGHS itself failed, to a fresh Clarabel at 1e-7.
     Threads share it under a lock.
     """

@@ -104,6 +104,11 @@ class FastBoundsResult:
     solver_status: dict[str, int]
 
     def summary(self) -> dict[str, Any]:
+        """Alias of :meth:`as_dict`."""
+        return self.as_dict()
+
+    def as_dict(self) -> dict[str, Any]:
+        """The figures (everything but the table), JSON-ready."""
         return {
             "error_bound": self.error_bound,
             "error_bound_over_f": self.error_bound_over_f,

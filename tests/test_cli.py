@@ -92,11 +92,11 @@ def test_infeasible_stress_exit_code(tri, capsys):
     (["bounds", "{net}", "--contacts", "a,b"], "--contacts takes contact ids"),
     (["bounds", "{net}", "--components", "x"], "--components takes"),
     (["bounds", "{net}", "--region", "0,1,0"], "--region takes 2 numbers per axis"),
-    (["bounds", "{net}", "--error", "-1"], "--error must be a positive number"),
+    (["bounds", "{net}", "--error", "-1"], "argument --error: takes a finite number > 0"),
     (["bounds", "{net}", "--sample", "5"], "--sample needs --seed"),
     (["bounds", "{net}", "--eta-error", "0.1"], "--eta-error needs --sample"),
     (["bounds", "{net}", "--normalisation", "banana"], "--normalisation must be"),
-    (["bounds", "{net}", "--workers", "0"], "--workers must be at least 1"),
+    (["bounds", "{net}", "--workers", "0"], "argument --workers/--threads: takes a whole number >= 1"),
     (["info", "{bad}"], "grains.radius"),
 ])
 def test_errors_are_one_line_without_traceback(tri, tmp_path, args, text):

@@ -12,7 +12,15 @@ import argparse
 import math
 import sys
 
-from fneopt.commands.common import add_model_options, load, model_from_args, print_json
+from fneopt.commands.common import (
+    add_model_options,
+    load,
+    model_from_args,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    print_json,
+)
 from fneopt.errors import ModelError
 
 
@@ -108,7 +116,7 @@ def _solver_bounds(args, net, model, options, norm, show_progress) -> int:
         result.table.reset_index()[["contact", "i", "j", "component", "min", "max", "eta"]].to_csv(
             args.out, index=False, float_format="%.12g")
     status = "unbounded" if (result.table["status"] == "unbounded").any() else "optimal"
-    summary = {"status": status, **result.summary(), "contacts": model.input_contacts,
+    summary = {"status": status, **result.as_dict(), "contacts": model.input_contacts,
                "load_bearing_contacts": model.n_contacts, "pruning": str(model.prune_report)}
     if args.json:
         print_json(summary)
@@ -176,7 +184,8 @@ def _fast_bounds(args: argparse.Namespace, net, model, options) -> int:
                "min_lower", "min_upper", "max_lower", "max_upper", "eta_lower", "eta_upper"]
     if args.out:
         result.table.reset_index()[columns].to_csv(args.out, index=False, float_format="%.12g")
-    summary = {"status": "certified", **result.summary(), "contacts": model.input_contacts,
+    status = "unbounded" if not math.isfinite(result.error_bound) else "certified"
+    summary = {"status": status, **result.as_dict(), "contacts": model.input_contacts,
                "load_bearing_contacts": model.n_contacts, "pruning": str(model.prune_report)}
     if args.json:
         print_json(summary)
@@ -216,10 +225,10 @@ def register(subparsers) -> None:
     add_model_options(p)
     p.add_argument("--out", default=None, help="write bounds.csv (contact, i, j, component, min, max, eta)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--error", type=float, default=1e-6,
+    p.add_argument("--error", type=positive_float, default=1e-6,
                    help="certified error per bound in units of <f> (default 1e-6)")
     p.add_argument("--exact", action="store_true", help="vertex-exact bounds (HiGHS; LPs only)")
-    p.add_argument("--workers", "--threads", dest="workers", type=int, default=None,
+    p.add_argument("--workers", "--threads", dest="workers", type=positive_int, default=None,
                    help="parallel workers (default: every core)")
     p.add_argument("--scheduler", default=None, help="run on the dask.distributed scheduler at this address")
     p.add_argument("--dask", action="store_true", help="run on a local dask cluster of --workers processes")
@@ -229,12 +238,12 @@ def register(subparsers) -> None:
                    help="only contacts whose contact point lies in this box: x0,x1,y0,y1[,z0,z1] (cell coordinates "
                         "0..1 in a periodic cell, length units otherwise)")
     p.add_argument("--components", default=None, help="only these components: n, t (2D), t1, t2 (3D)")
-    p.add_argument("--sample", type=int, default=None, help="bounds of K random contacts and <eta> with a 95%% interval")
-    p.add_argument("--seed", type=int, default=None, help="seed of --sample")
-    p.add_argument("--eta-error", type=float, default=None,
+    p.add_argument("--sample", type=positive_int, default=None, help="bounds of K random contacts and <eta> with a 95%% interval")
+    p.add_argument("--seed", type=nonnegative_int, default=None, help="seed of --sample")
+    p.add_argument("--eta-error", type=positive_float, default=None,
                    help="with --sample: draw until the 95%% half-width of <eta> is at most this fraction of it")
     p.add_argument("--tolerance", type=float, default=None,
-                   help="solver tolerance (interior point / ADMM); default: the backend's (Clarabel 1e-8, OSQP 1e-6)")
+                   help="solver tolerance (interior point / ADMM); default: the backend's (Clarabel 1e-8, OSQP 1e-5)")
     p.add_argument("--max-iter", type=int, default=0, help="iteration cap per solve (interior point / ADMM; 0: default)")
     p.add_argument("--time-limit", type=float, default=float("inf"), help="seconds per solve")
     p.add_argument("--normalisation", default="auto",
