@@ -13,6 +13,7 @@ import hashlib
 import json
 import os
 import uuid
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -93,8 +94,8 @@ class ChunkStore:
         try:
             with np.load(path, allow_pickle=False) as data:
                 chunk = {name: np.array(data[name]) for name in CHUNK_FIELDS}
-        except (OSError, ValueError, KeyError, EOFError):
-            return None
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            return None  # truncated or foreign: computed again
         self.loaded += 1
         return chunk
 
