@@ -40,6 +40,8 @@ from fneopt.solve import SolverOptions
 ROUNDINGS = ("auto", "dikin", "covariance", "none")
 #: Newton iterations assumed by the cost model of the Dikin rounding (10-40 measured)
 NEWTON_ITERATIONS = 30
+#: the Dikin rounding is always done below this predicted cost (~0.1 s): skipping only pays at large dimension
+ROUND_ALWAYS_FLOPS = 1e9
 #: with ``ess=N``: assumed steps per effective sample per dimension before any is measured
 STEPS_PER_ESS = 50
 #: with ``ess=N``: thin the recorded draws once their autocorrelation time exceeds this (draws)
@@ -210,12 +212,13 @@ def rounding_pays(poly: ReducedPolytope, run_steps: float) -> tuple[bool, dict[s
     is :data:`NEWTON_ITERATIONS` barrier Hessians and solves, ``rows dim^2 + dim^3 / 3`` each; the
     run, ``run_steps`` coordinate steps (all chains) of ``rows`` divisions and updates each. The
     unrounded walk needs about as many more steps as the rounding saves (9x on a jammed 300-disk
-    packing, never less than 2x on the packings tried), hence the factor one half.
+    packing, never less than 2x on the packings tried), hence the factor one half. Below
+    :data:`ROUND_ALWAYS_FLOPS` the rounding is always done.
     """
     m, k = poly.G.shape[0] + 3 * len(poly.cones), poly.dim
     cost_round = NEWTON_ITERATIONS * (m * k * k + k ** 3 / 3.0)
     cost_run = float(run_steps) * max(m, 1)
-    return cost_round <= 0.5 * cost_run, {"predicted_rounding_flops": float(cost_round),
+    return cost_round <= max(0.5 * cost_run, ROUND_ALWAYS_FLOPS), {"predicted_rounding_flops": float(cost_round),
                                           "predicted_run_flops": cost_run}
 
 
