@@ -1,158 +1,207 @@
-"""All-contact bounds: fneopt's engine against the loops a user would write, in one run.
+"""All-contact bounds: the certified sweep against the loops a user would write, in one run.
 
-Baselines (timed on a random sample of LPs and extrapolated to all 2 x components LPs when
-``--sample`` is smaller than that; the output says so):
+Baselines, each timed on a random sample of the case's 2 x (variables) LPs and extrapolated to
+all of them (the output says by how much):
 
 - (a) naive: a new cvxpy Problem per LP, solved with Clarabel;
 - (b) cvxpy with a Parameter objective (no re-canonicalisation), Clarabel;
-- (c) a warm-started HiGHS loop: one model, change the cost, re-solve (no skipping).
+- (c) a warm-started HiGHS loop: one model, change the cost, re-solve (LPs only);
+- (d) COBRApy-style: the warm loop (c) in one process per core, each on its share of the LPs.
 
-Printed per case: seconds of each method, ratios against fneopt's engine, the time of one cold
-LP, engine total / cold LP, and the largest difference between the engine's bounds and a
-vertex (simplex) solution of the sampled LPs, in units of the mean normal force.
+fneopt: ``certified_bounds`` at ``--error 1e-6`` (every bound certified to 1e-6 <f>) and
+``--exact`` (vertex-exact), on every core; with ``--engine-sample K`` on K random contacts and
+extrapolated by M / K (conservative: K max solutions prove fewer minima than M). The per-solve
+limit is (LPs fneopt solved) x (the fastest cold single solve of the case, Clarabel or HiGHS
+interior point) / cores: no sweep that solves those LPs one by one can be faster.
 
-Run: ``python benchmarks/bounds.py`` (small cases) or ``--cases jam1000,jam2500,tri50`` etc.
-Timings on this 2-core machine are noisy: compare ratios from the same run only.
+Errors: the largest difference between fneopt's bounds and vertex (HiGHS) solutions of sampled
+objectives of the contacts it bounded, in <f>, beside its certified width.
+
+Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bounds.py --cases jam1500 --sample 8``; cases
+``jamN`` (2D frictionless jammed), ``jamfN`` (2D, mu = 0.5), ``triL``, ``lmp3d500`` (the 3D
+frictional LAMMPS packing in data/, mu = 0.5, its measured stress). ``--dask-scaling K``: the
+sweep of K contacts on a LocalCluster with 1 and with 2 workers. Machines here are noisy: compare
+ratios from the same run only.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import time
+from pathlib import Path
 
 import numpy as np
 
-from fneopt.bounds import IPM_MIN_VARS, contact_bounds
+from fneopt.io import load_network
 from fneopt.model import ForceModel, build_model
 from fneopt.scenes import triangular
 from fneopt.scenes.jammed import jammed
-from fneopt.solve import get_backend, minimize
+from fneopt.solve import SolverOptions, get_backend, minimize
+from fneopt.sweep import Selection, certified_bounds, default_workers
+
+DATA = Path(__file__).resolve().parent.parent / "data"
 
 
 def make_case(name: str) -> ForceModel:
-    """jamN (2D frictionless jammed, N disks), jamfN (2D, mu = 0.5), jam3fN (3D, mu = 0.5), triL."""
+    """jamN, jamfN (mu = 0.5), triL, lmp3d500 (3D LAMMPS packing, mu = 0.5, measured stress)."""
+    if name == "lmp3d500":
+        net = load_network(DATA / "lammps_3d_n500_mu0.5.json")
+        f, r = net.recorded_force, net.branch
+        sigma = np.einsum("ma,mb->ab", f, r) / net.volume
+        return build_model(net, mu=0.5, stress=0.5 * (sigma + sigma.T))
     if name.startswith("tri"):
         return build_model(triangular(int(name[3:])))
-    if name.startswith("jam3f"):
-        return build_model(jammed(int(name[5:]), 3, pressure=1e-2, seed=1), mu=0.5)
     if name.startswith("jamf"):
         return build_model(jammed(int(name[4:]), 2, pressure=1e-2, seed=1), mu=0.5)
     if name.startswith("jam"):
         return build_model(jammed(int(name[3:]), 2, pressure=1e-2, seed=1))
-    raise SystemExit(f"unknown case {name!r}: use triL, jamN, jamfN or jam3fN")
+    raise SystemExit(f"unknown case {name!r}: use triL, jamN, jamfN or lmp3d500")
 
 
-def objectives(model: ForceModel) -> list[tuple[int, float]]:
-    cols = np.concatenate([model.columns(c) for c in model.component_names])
-    return [(int(c), s) for c in cols for s in (-1.0, 1.0)]
-
-
-def naive_cvxpy(model: ForceModel, tasks) -> tuple[float, np.ndarray]:
+def naive_cvxpy(model: ForceModel, tasks) -> float:
     import cvxpy as cp
 
     from fneopt.solve.cvxpy_backend import formulate
 
-    values = []
     start = time.perf_counter()
     for col, sense in tasks:
         x, cons = formulate(model)
-        prob = cp.Problem(cp.Minimize(sense * x[col]), cons)
-        prob.solve(solver="CLARABEL")
-        values.append(x.value[col])
-    return time.perf_counter() - start, np.array(values)
+        cp.Problem(cp.Minimize(sense * x[col]), cons).solve(solver="CLARABEL")
+    return time.perf_counter() - start
 
 
-def session_loop(model: ForceModel, tasks, backend: str) -> tuple[float, np.ndarray]:
-    session = get_backend(backend, model).open(model)
+def session_loop(model: ForceModel, tasks, backend: str, options: SolverOptions | None = None):
+    session = get_backend(backend, model).open(model, options)
     values = []
     start = time.perf_counter()
     for col, sense in tasks:
         c = np.zeros(model.n_vars)
         c[col] = sense
         sol = minimize(session, c)
-        values.append(sol.x[col] if sol.x is not None else np.inf * -sense)
+        values.append(sense * sol.objective)
     return time.perf_counter() - start, np.array(values)
 
 
-def engine_values(result, model: ForceModel, tasks) -> np.ndarray:
-    t = result.table
-    names = model.component_names
-    out = []
-    for col, sense in tasks:
-        comp = names[col // model.n_contacts]
-        cid = int(model.network.contact_id[col % model.n_contacts])
-        out.append(t.loc[(cid, comp), "max" if sense < 0 else "min"] / model.force_scale)
-    return np.array(out)
+def _warm_share(args) -> float:
+    model, tasks = args
+    return session_loop(model, tasks, "highs")[0]
 
 
-def run_case(name: str, sample: int, rng: np.random.Generator, threads: int, engine_sample: int = 0) -> None:
-    model = make_case(name)
-    tasks = objectives(model)
-    n_lps = len(tasks)
-    picked = [tasks[k] for k in rng.choice(n_lps, size=min(sample, n_lps), replace=False)]
-    factor = n_lps / len(picked)
-    note = "" if factor == 1 else f" (baselines timed on {len(picked)} of {n_lps} LPs, extrapolated x{factor:.1f})"
-    print(f"\n== {name}: {model.n_contacts} contacts, {model.n_vars} variables, {n_lps} LPs{note}")
-
-    engine_contacts = None
-    if engine_sample and engine_sample < model.n_contacts:
-        engine_contacts = model.network.contact_id[rng.choice(model.n_contacts, engine_sample, replace=False)]
-        picked = [t for t in tasks if int(model.network.contact_id[t[0] % model.n_contacts]) in set(engine_contacts)]
-        picked = [picked[k] for k in rng.choice(len(picked), size=min(sample, len(picked)), replace=False)]
-        factor = n_lps / len(picked)
-        print(f"   engine timed on {engine_sample} of {model.n_contacts} contacts, extrapolated "
-              f"x{model.n_contacts / engine_sample:.1f} (conservative: fewer attained points prove fewer mins); "
-              f"baselines on {len(picked)} of its LPs, extrapolated x{factor:.1f}")
+def cobrapy_style(model: ForceModel, tasks, cores: int) -> float:
+    """The warm HiGHS loop in one process per core (model sent once per process)."""
+    shares = [(model, tasks[k::cores]) for k in range(cores)]
     start = time.perf_counter()
-    engine = contact_bounds(model, threads=threads, contacts=engine_contacts)
-    t_engine = time.perf_counter() - start
-    if engine_contacts is not None:
-        t_engine *= model.n_contacts / engine_sample
+    with multiprocessing.get_context("fork").Pool(cores) as pool:
+        pool.map(_warm_share, shares)
+    return time.perf_counter() - start
 
-    cold_start = time.perf_counter()
-    cold_session = get_backend("auto", model).open(model)
-    c = np.zeros(model.n_vars)
-    c[picked[0][0]] = picked[0][1]
-    minimize(cold_session, c)
-    t_cold = time.perf_counter() - cold_start
 
-    n_naive = max(1, len(picked) // 4)
-    t_a, v_a = naive_cvxpy(model, picked[:n_naive])
-    t_a *= n_lps / n_naive
-    t_b, _ = session_loop(model, picked, "cvxpy")
-    t_c, v_c = session_loop(model, picked, "highs") if not model.has_cones else (np.nan, None)
-    t_b *= factor
-    t_c *= factor
+def fastest_cold(model: ForceModel, tasks) -> tuple[float, str]:
+    """Median seconds of one cold solve per backend; the faster one."""
+    best = (np.inf, "")
+    backends = [("clarabel", SolverOptions())] + ([] if model.has_cones else [("highs", SolverOptions(lp_method="ipm"))])
+    for name, options in backends:
+        times = []
+        for col, sense in tasks:
+            c = np.zeros(model.n_vars)
+            c[col] = sense
+            start = time.perf_counter()
+            minimize(get_backend(name).open(model, options), c)
+            times.append(time.perf_counter() - start)
+        best = min(best, (float(np.median(times)), name))
+    return best
 
-    reference = v_c if v_c is not None else session_loop(model, picked, "clarabel")[1]
-    mine = engine_values(engine, model, picked)
-    finite = np.isfinite(reference)
-    err = float(np.max(np.abs(mine[finite] - reference[finite]), initial=0.0))
-    method = "ipm+crossover" if engine.backend == "highs" and model.n_vars >= IPM_MIN_VARS else engine.backend
-    print(f"   fneopt engine ({method}, {threads} threads): {t_engine:9.2f} s   "
-          f"[{engine.lps_solved} LPs solved, {engine.lps_skipped} skipped]")
-    print(f"   (a) naive cvxpy + Clarabel:        {t_a:9.2f} s   ratio {t_a / t_engine:7.1f}x   "
-          f"(its max error {float(np.max(np.abs(v_a - reference[:len(v_a)]), initial=0.0)):.1e} <f>)")
-    print(f"   (b) cvxpy Parameter + Clarabel:    {t_b:9.2f} s   ratio {t_b / t_engine:7.1f}x")
-    if np.isfinite(t_c):
-        print(f"   (c) warm HiGHS loop:               {t_c:9.2f} s   ratio {t_c / t_engine:7.1f}x")
-    print(f"   one cold LP: {t_cold:.3f} s; engine total / cold LP = {t_engine / t_cold:.0f}")
-    print(f"   max |engine - vertex solution| over sampled LPs: {err:.2e} <f> "
-          f"(worst residual {engine.residuals.max:.1e})")
+
+def run_engine(model, exact: bool, k: int, seed: int, components):
+    selection = Selection(sample=k, seed=seed, components=components) if k else Selection(components=components)
+    result = certified_bounds(model, error=None if exact else 1e-6, selection=selection)
+    factor = model.n_contacts / k if k else 1.0
+    return result, result.seconds * factor, sum(result.n_solves.values()) * factor
+
+
+def vertex_error(model, result, rng, n: int) -> float:
+    """Largest |fneopt bound - vertex value| over n sampled objectives of the bounded contacts, <f>."""
+    table = result.table[result.table["status"] == "optimal"]
+    if model.has_cones or not len(table):
+        return float("nan")
+    picks = table.index[rng.choice(len(table), size=min(n, len(table)), replace=False)]
+    tasks, mine = [], []
+    row_of = {int(c): k for k, c in enumerate(model.network.contact_id)}
+    for cid, comp in picks:
+        col = int(model.columns(comp)[row_of[int(cid)]])
+        tasks += [(col, -1.0), (col, 1.0)]
+        mine += [table.loc[(cid, comp), "max"] / model.force_scale, table.loc[(cid, comp), "min"] / model.force_scale]
+    _, vertex = session_loop(model, tasks, "highs", SolverOptions(lp_method="ipm"))
+    return float(np.max(np.abs(np.array(mine) - vertex)) * model.force_scale / result.mean_force)
+
+
+def run_case(name: str, sample: int, engine_sample: int, rng, cores: int, components, skip_exact: bool) -> None:
+    model = make_case(name)
+    cols = np.concatenate([model.columns(c) for c in (components or model.component_names)])
+    n_lps = 2 * len(cols)
+    tasks = [(int(c), s) for c in rng.choice(cols, size=min(sample, len(cols)), replace=False) for s in (-1.0, 1.0)]
+    factor = n_lps / len(tasks)
+    print(f"\n== {name}: {model.n_contacts} contacts, {model.n_vars} variables, {n_lps} LPs "
+          f"(baselines on {len(tasks)}, x{factor:.0f}; {cores} cores)", flush=True)
+    t_a = naive_cvxpy(model, tasks[: max(2, len(tasks) // 2)]) * n_lps / max(2, len(tasks) // 2)
+    t_b = session_loop(model, tasks, "cvxpy")[0] * factor
+    t_c = t_d = np.nan
+    if not model.has_cones:
+        t_c = session_loop(model, tasks, "highs")[0] * factor
+        t_d = cobrapy_style(model, tasks, cores) * factor
+    t_cold, cold_name = fastest_cold(model, tasks[:3])
+    print(f"   fastest cold single solve: {t_cold:.3f} s ({cold_name})", flush=True)
+
+    engine, t_e, lps_e = run_engine(model, False, engine_sample, 1, components)
+    limit = lps_e * t_cold / cores
+    note = f" (on {engine_sample} contacts, x{model.n_contacts / engine_sample:.1f})" if engine_sample else ""
+    err = vertex_error(model, engine, rng, 6)
+    print(f"   fneopt --error 1e-6{note}: {t_e:9.1f} s  [{lps_e:.0f} LPs: {engine.n_solves}; "
+          f"{engine.mins_proven} mins proven; setup {engine.setup_seconds:.1f} s]", flush=True)
+    print(f"      certified width <= {engine.worst_width / engine.mean_force:.1e} <f>, error vs vertex "
+          f"{err:.1e} <f>, status {engine.status}")
+    print(f"      per-solve limit {limit:9.1f} s  -> sweep / limit = {t_e / limit:.2f}")
+    best = np.nanmin([t_b, t_c, t_d])
+    print(f"   (a) naive cvxpy + Clarabel:     {t_a:9.1f} s   (a) / fneopt = {t_a / t_e:5.2f}x")
+    print(f"   (b) cvxpy Parameter + Clarabel: {t_b:9.1f} s   (b) / fneopt = {t_b / t_e:5.2f}x")
+    if not model.has_cones:
+        print(f"   (c) warm HiGHS loop:            {t_c:9.1f} s   (c) / fneopt = {t_c / t_e:5.2f}x")
+        print(f"   (d) COBRApy-style, {cores} processes: {t_d:9.1f} s   (d) / fneopt = {t_d / t_e:5.2f}x")
+    print(f"   best of (b), (c), (d) / fneopt = {best / t_e:5.2f}x", flush=True)
+    if not skip_exact and not model.has_cones:
+        exact, t_x, lps_x = run_engine(model, True, engine_sample, 1, components)
+        print(f"   fneopt --exact{note}: {t_x:9.1f} s  [{lps_x:.0f} LPs]   (a) / exact = {t_a / t_x:5.2f}x", flush=True)
+
+
+def dask_scaling(name: str, k: int) -> None:
+    model = make_case(name)
+    times = {}
+    for workers in (1, 2):
+        start = time.perf_counter()
+        certified_bounds(model, selection=Selection(sample=k, seed=2), workers=workers, dask=True)
+        times[workers] = time.perf_counter() - start
+    print(f"\n== dask LocalCluster on {name}, {k} contacts (cluster start-up included): 1 worker {times[1]:.1f} s, "
+          f"2 workers {times[2]:.1f} s, speed-up {times[1] / times[2]:.2f}x")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--cases", default="tri10,jam300,jamf80", help="comma-separated: triL, jamN, jamfN, jam3fN")
-    parser.add_argument("--sample", type=int, default=60, help="LPs timed per baseline")
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--engine-sample", type=int, default=0,
-                        help="time the engine on this many random contacts and extrapolate (0: all contacts)")
+    parser.add_argument("--cases", default="tri10,jam300,jamf80", help="comma-separated: triL, jamN, jamfN, lmp3d500")
+    parser.add_argument("--sample", type=int, default=8, help="contacts whose two LPs each baseline times")
+    parser.add_argument("--engine-sample", type=int, default=0, help="fneopt on K random contacts (0: all)")
+    parser.add_argument("--components", default=None, help="only these components (e.g. n)")
+    parser.add_argument("--cores", type=int, default=default_workers())
+    parser.add_argument("--skip-exact", action="store_true")
+    parser.add_argument("--dask-scaling", type=int, default=0, help="also time a LocalCluster with 1 and 2 workers")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
+    components = tuple(args.components.split(",")) if args.components else None
     for name in args.cases.split(","):
-        run_case(name.strip(), args.sample, rng, args.threads, args.engine_sample)
+        run_case(name.strip(), args.sample, args.engine_sample, rng, args.cores, components, args.skip_exact)
+        if args.dask_scaling:
+            dask_scaling(name.strip(), args.dask_scaling)
 
 
 if __name__ == "__main__":

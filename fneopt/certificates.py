@@ -343,9 +343,9 @@ class Certifier:
         self.projector = Projector(model, self.interior.zero_columns, self.interior.implicit_rows)
         self._dual_lu = None
 
-    def upper_bound(self, c, y, z=None) -> np.ndarray | float:
-        """:func:`upper_bound` with this model's box."""
-        return upper_bound(self.model, c, y, z, self.box)
+    def upper_bound(self, c, y, z=None, fn_max: np.ndarray | None = None) -> np.ndarray | float:
+        """:func:`upper_bound` with this model's box (and tighter proven normal-force maxima ``fn_max``)."""
+        return upper_bound(self.model, c, y, z, self.box, fn_max)
 
     def repair(self, x: np.ndarray) -> Repaired | list[Repaired]:
         """:func:`repair` with this model's interior point and factorisation."""

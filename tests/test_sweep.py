@@ -138,3 +138,23 @@ def test_checkpoint_resume_loads_every_chunk(jam_model, tmp_path):
 def test_ipm_tolerance_follows_the_error():
     assert ipm_tolerance(1e-6) == pytest.approx(2e-10)
     assert ipm_tolerance(1e-20) == 1e-12 and ipm_tolerance(1.0) == 1e-5
+
+
+def test_upper_bound_with_proven_maxima_is_valid_and_tighter(jam_model, rng):
+    from fneopt.certificates import Certifier
+    from fneopt.solve import SolverOptions, get_backend
+
+    exact = contact_bounds(jam_model, solver="highs").for_component("n")
+    fn_max = exact["max"].to_numpy() / jam_model.force_scale * (1 + 1e-12)
+    cert = Certifier(jam_model, method="relative-interior")
+    session = get_backend("clarabel").open(jam_model, SolverOptions(tolerance=1e-6))
+    for k in rng.choice(jam_model.n_contacts, 5, replace=False):
+        c = np.zeros(jam_model.n_vars)
+        c[k] = 1.0
+        out = session.minimize(-c)
+        for noise in (0.0, 1e-6, 1e-3):  # any multipliers give a valid bound
+            y = out.dual_eq + noise * rng.standard_normal(out.dual_eq.shape)
+            loose = cert.upper_bound(c, y)
+            tight = cert.upper_bound(c, y, fn_max=fn_max)
+            assert exact["max"].iloc[k] / jam_model.force_scale <= tight * (1 + 1e-12) + 1e-12
+            assert tight <= loose * (1 + 1e-12) + 1e-12

@@ -205,7 +205,8 @@ def _as_rows(a, n: int | None = None) -> tuple[np.ndarray, bool]:
     return arr, False
 
 
-def upper_bound(model: ForceModel, c, y, z=None, box: VariableBox | None = None) -> np.ndarray | float:
+def upper_bound(model: ForceModel, c, y, z=None, box: VariableBox | None = None,
+                fn_max: np.ndarray | None = None) -> np.ndarray | float:
     """A valid upper bound of ``max c^T x`` over the feasible set, from any multipliers ``y``, ``z``.
 
     Parameters
@@ -221,6 +222,12 @@ def upper_bound(model: ForceModel, c, y, z=None, box: VariableBox | None = None)
         clipped to 0 first (only ``z >= 0`` gives a valid bound).
     box
         From :func:`variable_box` (computed when None).
+    fn_max
+        Proven upper bounds of each contact's scaled normal force, tighter than the box's (e.g.
+        maxima certified earlier in a sweep), or None. Each contact's wrong-sign reduced cost is
+        then paid either by ``fn_max`` times it or by a shift along the trace row, whichever
+        mix is cheapest (a convex piecewise-linear function of the shift, minimised over its
+        breakpoints).
 
     Returns
     -------
@@ -240,9 +247,10 @@ def upper_bound(model: ForceModel, c, y, z=None, box: VariableBox | None = None)
         Z = np.maximum(Z, 0.0)
         if Z.shape[0] == 1 and C.shape[0] > 1:
             Z = np.broadcast_to(Z, (C.shape[0], Z.shape[1]))
-    base = _bound_rows(model, C, Y, None, box)
+    U = box.fn_max if fn_max is None else np.minimum(box.fn_max, np.asarray(fn_max, dtype=float))
+    base = _bound_rows(model, C, Y, None, box, U)
     if Z is not None:
-        base = np.minimum(base, _bound_rows(model, C, Y, Z, box))
+        base = np.minimum(base, _bound_rows(model, C, Y, Z, box, U))
     return float(base[0]) if single else base
 
 
@@ -269,7 +277,8 @@ def dual_infeasibility(model: ForceModel, c, y, z=None) -> float:
     return float(np.max(viol, initial=0.0))
 
 
-def _bound_rows(model: ForceModel, C: np.ndarray, Y: np.ndarray, Z: np.ndarray | None, box: VariableBox) -> np.ndarray:
+def _bound_rows(model: ForceModel, C: np.ndarray, Y: np.ndarray, Z: np.ndarray | None, box: VariableBox,
+                U: np.ndarray) -> np.ndarray:
     At = model.A_eq.T.tocsr()
     R = np.asarray(At @ Y.T).T - C
     mag = np.asarray(abs(At) @ np.abs(Y).T).T + np.abs(C)
@@ -279,17 +288,39 @@ def _bound_rows(model: ForceModel, C: np.ndarray, Y: np.ndarray, Z: np.ndarray |
         R = R + np.asarray(Gt @ Z.T).T
         mag = mag + np.asarray(abs(Gt) @ Z.T).T
         value = value + Z @ model.h
-    corr = _contact_terms(model, R, mag, box)
+    corr = _contact_terms(model, R, mag, U)
     if box.trace_row is not None and box.finite:
-        # shift y along the trace row until no contact's reduced cost is of the wrong sign
+        # shift y along the trace row: by the largest violation ratio (no wrong sign left), and by
+        # the shift that minimises the mix with the per-contact box U
         viol, _ = _violation(model, R, mag)
-        t = np.maximum(np.max(viol / box.effective, axis=1), 0.0)
-        if np.any(t > 0):
-            R2 = R + t[:, None] * box.trace_row[None, :]
-            mag2 = mag + t[:, None] * np.abs(box.trace_row)[None, :]
-            shifted = _contact_terms(model, R2, mag2, box) + t * box.trace_rhs
-            corr = np.minimum(corr, shifted)
+        full = np.maximum(np.max(viol / box.effective, axis=1), 0.0)
+        for t in (full, _best_shift(viol, U, box.effective, box.trace_rhs)):
+            if np.any(t > 0):
+                R2 = R + t[:, None] * box.trace_row[None, :]
+                mag2 = mag + t[:, None] * np.abs(box.trace_row)[None, :]
+                corr = np.minimum(corr, _contact_terms(model, R2, mag2, U) + t * box.trace_rhs)
     return value + corr
+
+
+def _best_shift(viol: np.ndarray, U: np.ndarray, eff: np.ndarray, W: float) -> np.ndarray:
+    """Per row, the shift t >= 0 minimising ``t W + sum_c U_c max(0, viol_c - t eff_c)``.
+
+    The function is convex and piecewise linear with breakpoints at ``viol_c / eff_c``; its value
+    at the k-th largest breakpoint follows from cumulative sums over the contacts sorted by it.
+    """
+    v = np.maximum(viol, 0.0)
+    ratio = v / eff[None, :]
+    order = np.argsort(-ratio, axis=1)
+    r = np.take_along_axis(ratio, order, axis=1)
+    cum_uv = np.cumsum(np.take_along_axis(v * U[None, :], order, axis=1), axis=1)
+    cum_ua = np.cumsum((U * eff)[order], axis=1)
+    # at t = r[k]: the contacts before k still pay U (v - t eff); k and after pay nothing
+    prev_uv = np.concatenate([np.zeros((v.shape[0], 1)), cum_uv[:, :-1]], axis=1)
+    prev_ua = np.concatenate([np.zeros((v.shape[0], 1)), cum_ua[:, :-1]], axis=1)
+    values = r * W + prev_uv - r * prev_ua
+    k = np.argmin(values, axis=1)
+    t = r[np.arange(v.shape[0]), k]
+    return np.where(values[np.arange(v.shape[0]), k] < cum_uv[:, -1], t, 0.0)
 
 
 def _violation(model: ForceModel, R: np.ndarray, mag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -302,10 +333,10 @@ def _violation(model: ForceModel, R: np.ndarray, mag: np.ndarray) -> tuple[np.nd
     return viol, ROUNDING_FACTOR * EPS * err
 
 
-def _contact_terms(model: ForceModel, R: np.ndarray, mag: np.ndarray, box: VariableBox) -> np.ndarray:
+def _contact_terms(model: ForceModel, R: np.ndarray, mag: np.ndarray, U: np.ndarray) -> np.ndarray:
     """sum over contacts of max over K_c of ``-r_c . x_c`` = ``U_c max(0, violation)``."""
     viol, err = _violation(model, R, mag)
-    U = box.fn_max[None, :]
+    U = U[None, :]
     finite = np.isfinite(U)
     terms = np.where(finite, np.where(finite, U, 0.0) * np.maximum(viol, 0.0), np.where(viol > err, np.inf, 0.0))
     return terms.sum(axis=1)

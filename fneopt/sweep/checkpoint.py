@@ -23,7 +23,8 @@ from fneopt.model import ForceModel
 
 MANIFEST_FORMAT = "fneopt-bounds-checkpoint/1"
 #: arrays every chunk file holds (one entry per objective, except ``attained_min``: one per variable)
-CHUNK_FIELDS = ("cols", "senses", "lower", "upper", "path", "iterations", "seconds", "residual", "attained_min")
+CHUNK_FIELDS = ("cols", "senses", "lower", "upper", "path", "iterations", "seconds", "residual", "attained_min",
+                "deferred", "deferred_y", "deferred_z")
 
 
 class CheckpointError(FneoptError):
@@ -42,9 +43,10 @@ def model_fingerprint(model: ForceModel) -> str:
     return h.hexdigest()[:32]
 
 
-def chunk_key(cols: np.ndarray, senses: np.ndarray) -> str:
-    """Name of the chunk that solves these objectives (columns, +1 max / -1 min)."""
-    h = hashlib.sha1(np.asarray(cols, dtype=np.int64).tobytes() + np.asarray(senses, dtype=np.int8).tobytes())
+def chunk_key(cols: np.ndarray, senses: np.ndarray, stage: str) -> str:
+    """Name of the chunk that solves these objectives (columns, +1 max / -1 min) in one stage of the sweep."""
+    h = hashlib.sha1(stage.encode() + np.asarray(cols, dtype=np.int64).tobytes()
+                     + np.asarray(senses, dtype=np.int8).tobytes())
     return h.hexdigest()[:20]
 
 

@@ -45,6 +45,8 @@ EXACT_ZERO_TOL = 1e-9
 AGGREGATE_MIN_GAIN = 2
 #: at most this many aggregate LPs
 AGGREGATE_MAX_ROUNDS = 12
+#: rounds of re-certifying deferred answers as the proven maxima tighten
+RECERTIFY_ROUNDS = 2
 
 
 @dataclass(frozen=True)
@@ -256,6 +258,33 @@ def certified_bounds(
             counts[PATHS[int(path)]] += 1
             worst_residual = max(worst_residual, float(res))
         np.minimum(attained_fn_min, chunk["attained_min"], out=attained_fn_min)
+        for n, y, z in zip(chunk["deferred"], chunk["deferred_y"], chunk["deferred_z"]):
+            deferred.append((int(chunk["cols"][n]), int(chunk["senses"][n]), y, z))
+
+    def recertify(fn_max: np.ndarray) -> list[tuple[int, int]]:
+        """Certify the deferred answers again with ``fn_max``; return those still wider than the error."""
+        wide = []
+        for col, sense, y, z in deferred:
+            c = np.zeros(model.n_vars)
+            c[col] = 1.0
+            if sense > 0:
+                lo, hi = solver.recertify(c, "max", (y, z), attained_max[col], fn_max)
+                upper[col] = min(upper[col], hi)
+                width = upper[col] - lo
+            else:
+                lo, hi = solver.recertify(c, "min", (y, z), attained_min_val[col], fn_max)
+                lower_min[col] = max(lower_min[col], lo)
+                width = hi - lower_min[col]
+            if width > error_scaled:
+                wide.append((col, sense))
+        return wide
+
+    def proven_maxima() -> np.ndarray:
+        """The box's fn bounds, tightened by every certified max of a normal force (a valid bound, wide or not)."""
+        fn_max = cert.box.fn_max.copy()
+        known = np.isfinite(upper[:m])
+        fn_max[known] = np.minimum(fn_max[known], upper[:m][known])
+        return fn_max
 
     lower_min = np.full(model.n_vars, np.nan)
     cols = np.concatenate([model.columns(c)[rows] for c in names]).astype(np.int64) if len(rows) else np.zeros(0, int)
@@ -264,14 +293,27 @@ def certified_bounds(
     bar = _bar(len(first) + int(normal.sum()), progress)
     setup = time.perf_counter() - start
 
+    deferred: list[tuple[int, int, np.ndarray, np.ndarray]] = []
+    solver = ObjectiveSolver(model, cert, error_scaled, exact)
     with _runner(model, cert, error_scaled, exact, n_workers, scheduler, dask, store, bar, chunk_size) as run:
-        for chunk in run(first):
+        # 1. maxima (and tangential minima); answers wider than the error wait for the maxima
+        for chunk in run(first, Stage("first", defer=True)):
             absorb(chunk)
+        fn_max = proven_maxima()
+        wide: list[tuple[int, int]] = []
+        for _ in range(RECERTIFY_ROUNDS):
+            wide = recertify(fn_max)
+            fn_max = proven_maxima()
+        # those still too wide: the tighter paths, with every proven maximum in their certificates
+        deferred.clear()
+        for chunk in run(wide, Stage("escalate", start=1, fn_max=fn_max)):
+            absorb(chunk)
+        fn_max = proven_maxima()
+        solver.fn_max = fn_max
         pending = [int(c) for c in cols[normal] if attained_fn_min[c] > zero_tol]
         if bar is not None:
             bar.update(int(normal.sum()) - len(pending))
-        # aggregate minima: one LP that drives every still-unproven normal force down at once
-        solver = ObjectiveSolver(model, cert, error_scaled, exact)
+        # 2. aggregate minima: one LP that drives every still-unproven normal force down at once
         for _ in range(AGGREGATE_MAX_ROUNDS if len(pending) > AGGREGATE_MIN_GAIN * n_workers else 0):
             c = np.zeros(model.n_vars)
             c[pending] = 1.0
@@ -287,7 +329,8 @@ def certified_bounds(
                 bar.update(gained)
             if gained < AGGREGATE_MIN_GAIN * n_workers or not pending:
                 break
-        for chunk in run([(k, -1) for k in pending]):
+        # 3. the remaining minima
+        for chunk in run([(k, -1) for k in pending], Stage("minima", fn_max=fn_max)):
             absorb(chunk)
 
     proven = [int(c) for c in cols[normal] if path_min[c] < 0]
@@ -377,41 +420,61 @@ def _bar(total: int, show: bool):
 # ---------------------------------------------------------------------------------------- running chunks
 
 
-def solve_chunk(solver: ObjectiveSolver, cols: np.ndarray, senses: np.ndarray) -> dict[str, np.ndarray]:
+def solve_chunk(solver: ObjectiveSolver, cols: np.ndarray, senses: np.ndarray, stage: Stage) -> dict[str, np.ndarray]:
     """Solve one chunk of objectives (column, +1 max / -1 min) and summarise it for the sweep."""
     model = solver.model
+    solver.fn_max = stage.fn_max
     k = len(cols)
     out = {"cols": np.asarray(cols, dtype=np.int64), "senses": np.asarray(senses, dtype=np.int8),
            "lower": np.empty(k), "upper": np.empty(k), "path": np.empty(k, dtype=np.int8),
            "iterations": np.empty(k, dtype=np.int64), "seconds": np.empty(k), "residual": np.empty(k),
            "attained_min": np.full(model.n_contacts, np.inf)}
+    deferred, ys, zs = [], [], []
     for n, (col, sense) in enumerate(zip(cols, senses)):
         c = np.zeros(model.n_vars)
         c[int(col)] = 1.0
-        answer: Answer = solver.solve(c, "max" if sense > 0 else "min")
+        answer: Answer = solver.solve(c, "max" if sense > 0 else "min", start=stage.start, defer=stage.defer)
         out["lower"][n], out["upper"][n] = answer.lower, answer.upper
         out["path"][n], out["iterations"][n] = answer.path, answer.iterations
         out["seconds"][n], out["residual"][n] = answer.seconds, answer.residual
         if answer.x is not None:
             np.minimum(out["attained_min"], answer.x[:model.n_contacts], out=out["attained_min"])
+        if answer.duals is not None:
+            deferred.append(n)
+            ys.append(answer.duals[0])
+            zs.append(answer.duals[1] if answer.duals[1] is not None else np.zeros(model.G.shape[0]))
+    out["deferred"] = np.asarray(deferred, dtype=np.int64)
+    out["deferred_y"] = np.asarray(ys, dtype=float).reshape(len(deferred), model.A_eq.shape[0])
+    out["deferred_z"] = np.asarray(zs, dtype=float).reshape(len(deferred), model.G.shape[0])
     return out
+
+
+@dataclass(frozen=True)
+class Stage:
+    """How one batch of objectives is solved: its name (part of the chunk keys), the first path,
+    whether wide answers are deferred, and the proven normal-force maxima for the certificates."""
+
+    name: str
+    start: int = 0
+    defer: bool = False
+    fn_max: np.ndarray | None = None
 
 
 @contextmanager
 def _runner(model, cert, error_scaled, exact, n_workers, scheduler, use_dask, store, bar, chunk_size):
     """A function ``run(objectives)`` that yields finished chunks (from the checkpoint or solved)."""
 
-    def split(objectives):
+    def split(objectives, stage):
         size = int(chunk_size)
         for s in range(0, len(objectives), size):
             part = objectives[s:s + size]
             cols = np.array([o[0] for o in part], dtype=np.int64)
             senses = np.array([o[1] for o in part], dtype=np.int8)
-            yield chunk_key(cols, senses), cols, senses
+            yield chunk_key(cols, senses, stage.name), cols, senses
 
-    def stored(objectives):
+    def stored(objectives, stage):
         todo = []
-        for key, cols, senses in split(objectives):
+        for key, cols, senses in split(objectives, stage):
             chunk = store.load(key) if store is not None else None
             if chunk is not None and np.array_equal(chunk["cols"], cols) and np.array_equal(chunk["senses"], senses):
                 if bar is not None:
@@ -435,16 +498,16 @@ def _runner(model, cert, error_scaled, exact, n_workers, scheduler, use_dask, st
             [model_f] = client.scatter([model], broadcast=True)
             [interior_f] = client.scatter([cert.interior], broadcast=True)
 
-            def run(objectives):
+            def run(objectives, stage):
                 from dask.distributed import as_completed
 
                 todo = []
-                for rest, chunk in stored(objectives):
+                for rest, chunk in stored(objectives, stage):
                     if chunk is not None:
                         yield chunk
                     else:
                         todo = rest
-                futures = {client.submit(_dask_chunk, model_f, interior_f, error_scaled, exact, cols, senses,
+                futures = {client.submit(_dask_chunk, model_f, interior_f, error_scaled, exact, cols, senses, stage,
                                          pure=False): key for key, cols, senses in todo}
                 for future in as_completed(futures):
                     yield finished(futures[future], future.result())
@@ -463,9 +526,9 @@ def _runner(model, cert, error_scaled, exact, n_workers, scheduler, use_dask, st
 
     with ThreadPoolExecutor(n_workers) as pool:
 
-        def run(objectives):
+        def run(objectives, stage):
             todo = []
-            for rest, chunk in stored(objectives):
+            for rest, chunk in stored(objectives, stage):
                 if chunk is not None:
                     yield chunk
                 else:
@@ -474,7 +537,7 @@ def _runner(model, cert, error_scaled, exact, n_workers, scheduler, use_dask, st
             futures = {}
             # keep two chunks per worker in flight: dynamic balancing without a long queue
             for key, cols, senses in queue:
-                futures[pool.submit(lambda c=cols, s=senses: solve_chunk(solver(), c, s))] = key
+                futures[pool.submit(lambda c=cols, s=senses: solve_chunk(solver(), c, s, stage))] = key
                 if len(futures) >= 2 * n_workers:
                     break
             while futures:
@@ -485,12 +548,12 @@ def _runner(model, cert, error_scaled, exact, n_workers, scheduler, use_dask, st
                     nxt = next(queue, None)
                     if nxt is not None:
                         k2, c2, s2 = nxt
-                        futures[pool.submit(lambda c=c2, s=s2: solve_chunk(solver(), c, s))] = k2
+                        futures[pool.submit(lambda c=c2, s=s2: solve_chunk(solver(), c, s, stage))] = k2
 
         yield run
 
 
-def _dask_chunk(model, interior, error_scaled, exact, cols, senses):
+def _dask_chunk(model, interior, error_scaled, exact, cols, senses, stage):
     """Worker side of a dask chunk: one certifier and solver per worker process, reused."""
     from dask.distributed import get_worker
 
@@ -503,7 +566,7 @@ def _dask_chunk(model, interior, error_scaled, exact, cols, senses):
     if key not in cache:
         cache.clear()
         cache[key] = ObjectiveSolver(model, Certifier(model, interior=interior), error_scaled, exact)
-    return solve_chunk(cache[key], cols, senses)
+    return solve_chunk(cache[key], cols, senses, stage)
 
 
 __all__ = ["DEFAULT_ERROR", "SweepResult", "certified_bounds", "default_workers", "ipm_tolerance", "solve_chunk"]

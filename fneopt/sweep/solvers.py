@@ -63,6 +63,9 @@ class Answer:
         Solver iterations and wall time over every path tried.
     residual
         Largest relative residual of ``x`` (:meth:`ForceModel.verify`).
+    duals
+        ``(y, z)`` of a deferred answer (its interval wider than asked on the first path, kept so
+        that the sweep can certify it again once every normal-force maximum is known), else None.
     """
 
     lower: float
@@ -72,6 +75,7 @@ class Answer:
     iterations: int
     seconds: float
     residual: float
+    duals: tuple[np.ndarray, np.ndarray | None] | None = None
 
     @property
     def width(self) -> float:
@@ -104,6 +108,8 @@ class ObjectiveSolver:
         self.certifier = certifier
         self.error = float(error)
         self.exact = bool(exact)
+        #: proven maxima of the scaled normal forces used by the certificates (None: the box's alone)
+        self.fn_max: np.ndarray | None = None
         self._tolerance = ipm_tolerance(self.error) if np.isfinite(self.error) else 1e-8
         self._sessions: dict[int, object] = {}
 
@@ -116,8 +122,11 @@ class ObjectiveSolver:
                 self._sessions[path] = get_backend("clarabel").open(self.model, SolverOptions(tolerance=tol))
         return self._sessions[path]
 
-    def solve(self, c: np.ndarray, sense: str) -> Answer:
+    def solve(self, c: np.ndarray, sense: str, *, start: int = 0, defer: bool = False) -> Answer:
         """Certified optimum of ``c @ x``; ``sense`` is ``max`` or ``min``.
+
+        ``start`` skips the paths before it; with ``defer``, an answer of the first path that is
+        wider than the error is returned at once with its multipliers (:attr:`Answer.duals`).
 
         Raises
         ------
@@ -129,7 +138,8 @@ class ObjectiveSolver:
         if sense not in ("max", "min"):
             raise ModelError(f"sense must be 'max' or 'min', got {sense!r}")
         c = np.asarray(c, dtype=float)
-        paths = (2,) if self.exact else ((0, 1, 2) if self.model.n_vars and not self.model.has_cones else (0, 1))
+        paths = (2,) if self.exact else ((0, 1, 2) if not self.model.has_cones else (0, 1))
+        paths = tuple(p for p in paths if p >= start) or paths[-1:]
         if self.exact and self.model.has_cones:
             raise ModelError("exact (vertex) bounds need an LP; with 3D cones use a certified error instead")
         seconds, iterations, tried = 0.0, 0, []
@@ -142,6 +152,9 @@ class ObjectiveSolver:
                 tried.append(f"{PATHS[path]}: no solution")
                 continue
             unbounded = answer.x is None
+            if defer and path == 0 and not unbounded and answer.width > self.error:
+                return Answer(answer.lower, answer.upper, answer.x, path, iterations, seconds, answer.residual,
+                              answer.duals)
             if unbounded or answer.width <= self.error or path == paths[-1]:
                 # the last path's interval stands as it is, wider than asked or not: the sweep reports it
                 return Answer(answer.lower, answer.upper, answer.x, path, iterations, seconds, answer.residual)
@@ -161,7 +174,7 @@ class ObjectiveSolver:
             return None
         cert = self.certifier
         # min q x >= -upper_bound(-q, y, z): the dual end of the interval
-        dual_end = float(cert.upper_bound(-q, outcome.dual_eq, outcome.dual_ineq))
+        dual_end = float(cert.upper_bound(-q, outcome.dual_eq, outcome.dual_ineq, self.fn_max))
         try:
             repaired = cert.repair(outcome.x)
         except FneoptError:
@@ -170,5 +183,13 @@ class ObjectiveSolver:
         value = float(q @ x)  # attained: >= min q x
         lo_q, hi_q = -dual_end, value
         lower, upper = (-hi_q, -lo_q) if sense == "max" else (lo_q, hi_q)
-        return Answer(lower, upper, x, path, outcome.iterations, 0.0, repaired.residuals.max)
+        return Answer(lower, upper, x, path, outcome.iterations, 0.0, repaired.residuals.max,
+                      (outcome.dual_eq, outcome.dual_ineq))
+
+    def recertify(self, c: np.ndarray, sense: str, duals, attained: float, fn_max: np.ndarray) -> tuple[float, float]:
+        """The interval of a deferred answer again, its dual end from ``duals`` with maxima ``fn_max``."""
+        q = -c if sense == "max" else c
+        y, z = duals
+        dual_end = float(self.certifier.upper_bound(-q, y, z, fn_max))
+        return (attained, dual_end) if sense == "max" else (-dual_end, attained)
 
