@@ -13,6 +13,7 @@ from fneopt.errors import ModelError
 from fneopt.model import ForceModel
 from fneopt.solve.base import Backend, Outcome, Session, SolverOptions
 from fneopt.solve.clarabel_backend import ClarabelBackend
+from fneopt.solve.crossover_backend import CrossoverBackend
 from fneopt.solve.cvxpy_backend import CvxpyBackend
 from fneopt.solve.highs_backend import HighsBackend
 from fneopt.solve.osqp_backend import OsqpBackend
@@ -20,7 +21,7 @@ from fneopt.solve.problem import ConicProblem
 from fneopt.solve.status import Status
 from fneopt.solve.verified import Solution, VerifyTolerance, minimize, verify_outcome
 
-BACKEND_NAMES = ("auto", "highs", "clarabel", "osqp", "cvxpy", "cvxpy-highs")
+BACKEND_NAMES = ("auto", "highs", "clarabel", "crossover", "osqp", "cvxpy", "cvxpy-highs")
 
 
 def get_backend(name: str, model: ForceModel | None = None) -> Backend:
@@ -33,6 +34,8 @@ def get_backend(name: str, model: ForceModel | None = None) -> Backend:
         return HighsBackend()
     if key == "clarabel":
         return ClarabelBackend()
+    if key == "crossover":
+        return CrossoverBackend()
     if key == "osqp":
         return OsqpBackend()
     if key == "cvxpy":

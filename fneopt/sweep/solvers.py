@@ -14,7 +14,9 @@ first, each tried only when the one before leaves the interval wider than the re
 ``ipm-tight``
     The same with a second Clarabel object at a 100x tighter tolerance.
 ``exact``
-    HiGHS, cold interior point + crossover to an optimal vertex; its own multipliers certify it.
+    Clarabel, then HiGHS crossover from its point and multipliers to an optimal vertex, proven by a
+    closing simplex run (:mod:`fneopt.solve.crossover_backend`: 3x faster per LP than HiGHS's own
+    interior point + crossover at 3337 variables).
 
 Measured on a 2D frictionless jammed packing (N = 1500, 3337 variables, this machine), per LP:
 Clarabel at 1e-8 took 21 iterations and left certified intervals up to 4.7e-5 <f> (its point
@@ -31,7 +33,7 @@ import numpy as np
 
 from fneopt.certificates import Certifier
 from fneopt.errors import FneoptError, ModelError
-from fneopt.model import ForceModel
+from fneopt.model import ForceModel, Residuals
 from fneopt.solve import SolverOptions, Status, get_backend
 from fneopt.solve.verified import infeasible_error
 
@@ -61,8 +63,8 @@ class Answer:
         Index into :data:`PATHS`: which path gave the interval.
     iterations, seconds
         Solver iterations and wall time over every path tried.
-    residual
-        Largest relative residual of ``x`` (:meth:`ForceModel.verify`).
+    residual, residuals
+        Largest relative residual of ``x``, and all of them (:meth:`ForceModel.verify`).
     duals
         ``(y, z)`` of a deferred answer (its interval wider than asked on the first path, kept so
         that the sweep can certify it again once every normal-force maximum is known), else None.
@@ -76,6 +78,7 @@ class Answer:
     seconds: float
     residual: float
     duals: tuple[np.ndarray, np.ndarray | None] | None = None
+    residuals: Residuals | None = None
 
     @property
     def width(self) -> float:
@@ -116,7 +119,7 @@ class ObjectiveSolver:
     def _session(self, path: int):
         if path not in self._sessions:
             if path == 2:
-                self._sessions[path] = get_backend("highs").open(self.model, SolverOptions(lp_method="ipm"))
+                self._sessions[path] = get_backend("crossover").open(self.model)
             else:
                 tol = self._tolerance if path == 0 else max(self._tolerance / TIGHT_FACTOR, IPM_TOLERANCE_RANGE[0])
                 self._sessions[path] = get_backend("clarabel").open(self.model, SolverOptions(tolerance=tol))
@@ -154,10 +157,11 @@ class ObjectiveSolver:
             unbounded = answer.x is None
             if defer and path == 0 and not unbounded and answer.width > self.error:
                 return Answer(answer.lower, answer.upper, answer.x, path, iterations, seconds, answer.residual,
-                              answer.duals)
+                              answer.duals, answer.residuals)
             if unbounded or answer.width <= self.error or path == paths[-1]:
                 # the last path's interval stands as it is, wider than asked or not: the sweep reports it
-                return Answer(answer.lower, answer.upper, answer.x, path, iterations, seconds, answer.residual)
+                return Answer(answer.lower, answer.upper, answer.x, path, iterations, seconds, answer.residual,
+                              None, answer.residuals)
             tried.append(f"{PATHS[path]}: width {answer.width:.3g}")
         raise FneoptError(f"no path solved {sense} of the objective (error {self.error:.3g}, scaled): " + "; ".join(tried))
 
@@ -184,7 +188,7 @@ class ObjectiveSolver:
         lo_q, hi_q = -dual_end, value
         lower, upper = (-hi_q, -lo_q) if sense == "max" else (lo_q, hi_q)
         return Answer(lower, upper, x, path, outcome.iterations, 0.0, repaired.residuals.max,
-                      (outcome.dual_eq, outcome.dual_ineq))
+                      (outcome.dual_eq, outcome.dual_ineq), repaired.residuals)
 
     def recertify(self, c: np.ndarray, sense: str, duals, attained: float, fn_max: np.ndarray) -> tuple[float, float]:
         """The interval of a deferred answer again, its dual end from ``duals`` with maxima ``fn_max``."""
