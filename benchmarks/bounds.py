@@ -136,7 +136,8 @@ def vertex_error(model, result, rng, n: int) -> float:
     return float(np.max(np.abs(np.array(mine) - vertex)) * model.force_scale / result.mean_force)
 
 
-def run_case(name: str, sample: int, engine_sample: int, rng, cores: int, components, skip_exact: bool) -> None:
+def run_case(name: str, sample: int, engine_sample: int, exact_sample: int, rng, cores: int, components,
+             skip_exact: bool) -> None:
     model = make_case(name)
     cols = np.concatenate([model.columns(c) for c in (components or model.component_names)])
     n_lps = 2 * len(cols)
@@ -170,7 +171,9 @@ def run_case(name: str, sample: int, engine_sample: int, rng, cores: int, compon
         print(f"   (d) COBRApy-style, {cores} processes: {t_d:9.1f} s   (d) / fneopt = {t_d / t_e:5.2f}x")
     print(f"   best of (b), (c), (d) / fneopt = {best / t_e:5.2f}x", flush=True)
     if not skip_exact and not model.has_cones:
-        exact, t_x, lps_x = run_engine(model, True, engine_sample, 1, components)
+        k = exact_sample if exact_sample else engine_sample
+        exact, t_x, lps_x = run_engine(model, True, k, 1, components)
+        note = f" (on {k} contacts, x{model.n_contacts / k:.1f})" if k else ""
         print(f"   fneopt --exact{note}: {t_x:9.1f} s  [{lps_x:.0f} LPs]   (a) / exact = {t_a / t_x:5.2f}x", flush=True)
 
 
@@ -190,6 +193,7 @@ def main() -> None:
     parser.add_argument("--cases", default="tri10,jam300,jamf80", help="comma-separated: triL, jamN, jamfN, lmp3d500")
     parser.add_argument("--sample", type=int, default=8, help="contacts whose two LPs each baseline times")
     parser.add_argument("--engine-sample", type=int, default=0, help="fneopt on K random contacts (0: all)")
+    parser.add_argument("--exact-sample", type=int, default=0, help="--exact on K random contacts (0: as --engine-sample)")
     parser.add_argument("--components", default=None, help="only these components (e.g. n)")
     parser.add_argument("--cores", type=int, default=default_workers())
     parser.add_argument("--skip-exact", action="store_true")
@@ -199,7 +203,8 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     components = tuple(args.components.split(",")) if args.components else None
     for name in args.cases.split(","):
-        run_case(name.strip(), args.sample, args.engine_sample, rng, args.cores, components, args.skip_exact)
+        run_case(name.strip(), args.sample, args.engine_sample, args.exact_sample, rng, args.cores, components,
+                 args.skip_exact)
         if args.dask_scaling:
             dask_scaling(name.strip(), args.dask_scaling)
 

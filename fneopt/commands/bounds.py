@@ -168,7 +168,7 @@ def _print_certified(net, model, result, out) -> None:
     what = "vertex-exact" if result.error is None else f"certified to {result.error:g} <f>"
     print(f"  {what}: widest certified interval {result.worst_width:.2e} force units "
           f"({result.worst_width / result.mean_force:.2e} <f>, <f> = {result.mean_force:.6g}); "
-          f"worst residual {result.residual:.2e}")
+          f"worst residual {result.residuals.max:.2e}")
     if out:
         print(f"  wrote {out}")
 

@@ -97,6 +97,13 @@ class ClarabelSession(Session):
             settings.time_limit = float(self.options.time_limit)
         if self.options.max_iter:
             settings.max_iter = int(self.options.max_iter)
+        if getattr(self.model, "has_cones", False):
+            # 3D networks fill in the KKT factor: faer's supernodal LDL was 1.3-2x faster than QDLDL on a
+            # 500-sphere LAMMPS packing (0.85 s against 1.14 s per solve idle, 3.1 s against 6.2 s loaded)
+            settings.direct_solve_method = "faer"
+            settings.max_threads = 1
+        if not self.options.refinement and not robust:
+            settings.iterative_refinement_enable = False
         if robust:
             settings.static_regularization_constant = RETRY_REGULARIZATION
         return settings

@@ -24,7 +24,7 @@ from fneopt.model import ForceModel
 MANIFEST_FORMAT = "fneopt-bounds-checkpoint/1"
 #: arrays every chunk file holds (one entry per objective, except ``attained_min``: one per variable)
 CHUNK_FIELDS = ("cols", "senses", "lower", "upper", "path", "iterations", "seconds", "residual", "attained_min",
-                "deferred", "deferred_y", "deferred_z")
+                "deferred", "deferred_y", "deferred_z", "worst_residuals")
 
 
 class CheckpointError(FneoptError):

@@ -30,11 +30,12 @@ import pandas as pd
 
 from fneopt.certificates import Certifier
 from fneopt.errors import ModelError
-from fneopt.model import ForceModel
+from fneopt.model import ForceModel, Residuals
 from fneopt.sweep.checkpoint import ChunkStore, chunk_key, model_fingerprint
 from fneopt.sweep.selection import Selection
 from fneopt.sweep.solvers import PATHS, Answer, ObjectiveSolver, ipm_tolerance
 
+RESIDUAL_NAMES = ("force_balance", "torque_balance", "stress", "nonnegativity", "coulomb", "cone")
 #: default certified error per bound, in units of the mean normal force <f>
 DEFAULT_ERROR = 1e-6
 #: objectives per chunk (the unit of load balancing and of checkpointing)
@@ -76,8 +77,9 @@ class SweepResult:
         Optimisations per path (``ipm``, ``ipm-tight``, ``exact``, ``aggregate``).
     mins_proven
         Minima proven by a network at ~0, without their own optimisation.
-    residual
-        Largest relative residual of any network behind a bound.
+    residuals
+        Componentwise worst relative residuals of every network behind a bound
+        (:class:`fneopt.model.Residuals`).
     seconds, setup_seconds
         Wall time of the sweep, and the part spent before the first objective (interior point,
         box, factorisation).
@@ -103,7 +105,7 @@ class SweepResult:
     worst_width: float
     n_solves: dict[str, int]
     mins_proven: int
-    residual: float
+    residuals: Residuals
     seconds: float
     setup_seconds: float
     workers: int
@@ -129,9 +131,11 @@ class SweepResult:
             "mean_force": self.mean_force,
             "worst_width": self.worst_width,
             "worst_width_over_f": self.worst_width / self.mean_force if self.mean_force > 0 else None,
-            "n_solves": dict(self.n_solves),
+            "n_solves": int(sum(self.n_solves.values())),
+            "n_solves_by_path": dict(self.n_solves),
             "mins_proven": self.mins_proven,
-            "max_residual": self.residual,
+            "residuals": self.residuals.as_dict(),
+            "max_residual": self.residuals.max,
             "seconds": self.seconds,
             "setup_seconds": self.setup_seconds,
             "workers": self.workers,
@@ -241,12 +245,11 @@ def certified_bounds(
     path_min = np.full(model.n_vars, -1)
     attained_fn_min = np.full(m, np.inf)
     counts = {name: 0 for name in PATHS} | {"aggregate": 0}
-    worst_residual = 0.0
+    worst_residuals = np.zeros(len(RESIDUAL_NAMES))
 
     def absorb(chunk: dict[str, np.ndarray]) -> None:
-        nonlocal worst_residual
-        for col, sense, lo, hi, path, res in zip(chunk["cols"], chunk["senses"], chunk["lower"], chunk["upper"],
-                                                 chunk["path"], chunk["residual"]):
+        for col, sense, lo, hi, path in zip(chunk["cols"], chunk["senses"], chunk["lower"], chunk["upper"],
+                                            chunk["path"]):
             if sense > 0:
                 lower[col], upper[col] = lo, hi
                 attained_max[col] = lo
@@ -256,7 +259,7 @@ def certified_bounds(
                 path_min[col] = path
                 lower_min[col] = lo
             counts[PATHS[int(path)]] += 1
-            worst_residual = max(worst_residual, float(res))
+        np.maximum(worst_residuals, chunk["worst_residuals"], out=worst_residuals)
         np.minimum(attained_fn_min, chunk["attained_min"], out=attained_fn_min)
         for n, y, z in zip(chunk["deferred"], chunk["deferred_y"], chunk["deferred_z"]):
             deferred.append((int(chunk["cols"][n]), int(chunk["senses"][n]), y, z))
@@ -321,7 +324,7 @@ def certified_bounds(
             counts["aggregate"] += 1
             if answer.x is not None:
                 np.minimum(attained_fn_min, answer.x[:m], out=attained_fn_min)
-                worst_residual = max(worst_residual, answer.residual)
+                np.maximum(worst_residuals, list(answer.residuals.as_dict().values()), out=worst_residuals)
             still = [k for k in pending if attained_fn_min[k] > zero_tol]
             gained = len(pending) - len(still)
             pending = still
@@ -359,7 +362,8 @@ def certified_bounds(
     return SweepResult(
         table=table, eta_mean=eta_mean, eta_mean_by_component=eta_by, normalisation=norm_name,
         undefined_eta=undefined, error=None if exact else float(error), mean_force=mean_force_scaled * scale,
-        worst_width=worst, n_solves=counts, mins_proven=len(proven), residual=worst_residual,
+        worst_width=worst, n_solves=counts, mins_proven=len(proven),
+        residuals=Residuals(*worst_residuals.tolist()),
         seconds=time.perf_counter() - start, setup_seconds=setup, workers=n_workers,
         scheduler=scheduler or ("dask-local" if dask else "threads"),
         chunks_loaded=store.loaded if store else 0, chunks_written=store.written if store else 0,
@@ -428,7 +432,7 @@ def solve_chunk(solver: ObjectiveSolver, cols: np.ndarray, senses: np.ndarray, s
     out = {"cols": np.asarray(cols, dtype=np.int64), "senses": np.asarray(senses, dtype=np.int8),
            "lower": np.empty(k), "upper": np.empty(k), "path": np.empty(k, dtype=np.int8),
            "iterations": np.empty(k, dtype=np.int64), "seconds": np.empty(k), "residual": np.empty(k),
-           "attained_min": np.full(model.n_contacts, np.inf)}
+           "attained_min": np.full(model.n_contacts, np.inf), "worst_residuals": np.zeros(len(RESIDUAL_NAMES))}
     deferred, ys, zs = [], [], []
     for n, (col, sense) in enumerate(zip(cols, senses)):
         c = np.zeros(model.n_vars)
@@ -439,6 +443,8 @@ def solve_chunk(solver: ObjectiveSolver, cols: np.ndarray, senses: np.ndarray, s
         out["seconds"][n], out["residual"][n] = answer.seconds, answer.residual
         if answer.x is not None:
             np.minimum(out["attained_min"], answer.x[:model.n_contacts], out=out["attained_min"])
+        if answer.residuals is not None:
+            np.maximum(out["worst_residuals"], list(answer.residuals.as_dict().values()), out=out["worst_residuals"])
         if answer.duals is not None:
             deferred.append(n)
             ys.append(answer.duals[0])
