@@ -197,11 +197,7 @@ def contact_bounds(
     backend = get_backend(solver, model)
     if tolerance is None:
         tolerance = VerifyTolerance(backend.default_verify, backend.default_verify)
-    m = model.n_contacts
-    rows = np.arange(m)
-    if contacts is not None:
-        wanted = np.isin(model.network.contact_id, np.asarray(contacts))
-        rows = np.flatnonzero(wanted)
+    rows, asked = contact_rows(model, contacts)
     cols = np.concatenate([model.columns(c)[rows] for c in names]) if len(rows) else np.zeros(0, dtype=int)
 
     est = _Estimates(model.n_vars)
@@ -275,7 +271,7 @@ def contact_bounds(
         bar.update(skipped)
         bar.close()
 
-    table = bounds_table(model, names, rows, lower, upper)
+    table = bounds_table(model, names, rows, lower, upper, asked)
     table, eta_by, undefined, norm_name = add_eta(table, normalisation)
     finite = table.loc[table["status"] != "rattler", "eta"]
     eta_mean = float(finite.mean()) if finite.notna().any() else float("nan")
@@ -348,7 +344,36 @@ def _progress_bar(total: int, show: bool):
     return tqdm(total=total, desc="bounds", unit="LP", leave=False)
 
 
-def bounds_table(model: ForceModel, names, rows, lower, upper) -> pd.DataFrame:
+def contact_rows(model: ForceModel, contacts) -> tuple[np.ndarray, np.ndarray | None]:
+    """Model rows of the asked-for input contact ids (every row when ``contacts`` is None), and those ids.
+
+    Raises
+    ------
+    ModelError
+        Ids that are neither load-bearing contacts nor pruned ones (rattlers), named.
+    """
+    if contacts is None:
+        return np.arange(model.n_contacts), None
+    try:
+        asked = np.unique(np.asarray(contacts, dtype=np.int64).ravel())
+    except (TypeError, ValueError):
+        from fneopt.errors import ModelError
+
+        raise ModelError(f"contacts must be integer contact ids, got {contacts!r}") from None
+    known = np.concatenate([model.network.contact_id, np.asarray(model.prune_report.contacts, dtype=np.int64)])
+    missing = np.setdiff1d(asked, known)
+    if missing.size:
+        from fneopt.errors import ModelError
+
+        raise ModelError(f"unknown contact ids {missing[:10].tolist()}: the network has ids 0..{model.input_contacts - 1}")
+    return np.flatnonzero(np.isin(model.network.contact_id, asked)), asked
+
+
+def bounds_table(model: ForceModel, names, rows, lower, upper, asked: np.ndarray | None = None) -> pd.DataFrame:
+    """The bounds table of model ``rows`` (columns ``lower``/``upper`` per variable, scaled), with rattler rows.
+
+    ``asked``: input ids the caller asked for; rattlers among them get rows (all rattlers when None).
+    """
     net = model.network
     records = []
     for comp in names:
@@ -362,15 +387,23 @@ def bounds_table(model: ForceModel, names, rows, lower, upper) -> pd.DataFrame:
             "max": upper[cols] * model.force_scale,
             "status": np.where(np.isinf(upper[cols]) | np.isinf(lower[cols]), "unbounded", "optimal"),
         }))
-    return _with_rattlers(model, names, pd.concat(records, ignore_index=True))
+    return with_rattlers(model, names, pd.concat(records, ignore_index=True), asked)
 
 
-def _with_rattlers(model: ForceModel, names, table: pd.DataFrame) -> pd.DataFrame:
+def with_rattlers(model: ForceModel, names, table: pd.DataFrame, asked: np.ndarray | None = None,
+                  extra: dict | None = None) -> pd.DataFrame:
+    """``table`` with a zero row per pruned contact (status ``rattler``) that was asked for, indexed and sorted.
+
+    ``extra``: more columns of the rattler rows (all zero, e.g. the certified interval columns).
+    """
     pruned = np.asarray(model.prune_report.contacts, dtype=np.int64)
+    ij = np.asarray(model.prune_report.contact_grains, dtype=np.int64).reshape(-1, 2)
+    if asked is not None and pruned.size:
+        keep = np.isin(pruned, asked)
+        pruned, ij = pruned[keep], ij[keep]
     if pruned.size:
-        ij = np.asarray(model.prune_report.contact_grains, dtype=np.int64).reshape(-1, 2)
         rat = [pd.DataFrame({"contact": pruned, "component": comp, "i": ij[:, 0], "j": ij[:, 1],
-                             "min": 0.0, "max": 0.0, "status": "rattler"}) for comp in names]
+                             "min": 0.0, "max": 0.0, "status": "rattler", **(extra or {})}) for comp in names]
         table = pd.concat([table] + rat, ignore_index=True)
     order = {c: k for k, c in enumerate(model.component_names)}
     table = table.assign(_o=table["component"].map(order)).sort_values(["contact", "_o"]).drop(columns="_o")

@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 import scipy.sparse as sp
 
+from fneopt.bounds import add_eta, contact_rows, with_rattlers
 from fneopt.certificates import Certifier
 from fneopt.errors import InfeasibleError, ModelError, SolverError, UnsupportedProblemError
 from fneopt.model import ForceModel, Residuals
@@ -327,7 +328,7 @@ def fast_contact_bounds(
     session, backend, tol = _session(model, solver, options)
     cert = certifier or Certifier(model)
     m = model.n_contacts
-    rows = np.arange(m) if contacts is None else np.flatnonzero(np.isin(model.network.contact_id, np.asarray(contacts)))
+    rows, asked = contact_rows(model, contacts)
     cols = np.concatenate([model.columns(c)[rows] for c in names]) if rows.size else np.zeros(0, dtype=np.int64)
 
     ncol = len(cols)
@@ -362,7 +363,7 @@ def fast_contact_bounds(
     if solved.any():
         rows_min = neg[solved]
         own_min[solved] = np.where(unbounded[rows_min], -np.inf, X[rows_min, cols[solved]])
-    table = _table(model, names, rows, cols, F, own_min, own_max, min_lower, min_upper, max_lower, max_upper)
+    table = _table(model, names, rows, asked, F, own_min, own_max, min_lower, min_upper, max_lower, max_upper)
     table, eta_bound = _eta_columns(table)
     live = (table["status"] != "rattler").to_numpy()
     diffs = (table["max"] - table["max_lower"], table["max_upper"] - table["max"],
@@ -391,7 +392,7 @@ def fast_contact_bounds(
     )
 
 
-def _table(model, names, rows, cols, F, own_min, own_max, min_lower, min_upper, max_lower, max_upper) -> pd.DataFrame:
+def _table(model, names, rows, asked, F, own_min, own_max, min_lower, min_upper, max_lower, max_upper) -> pd.DataFrame:
     net = model.network
     k = rows.size
     frames = []
@@ -408,19 +409,8 @@ def _table(model, names, rows, cols, F, own_min, own_max, min_lower, min_upper, 
             "max_lower": max_lower[sl] * F, "max_upper": hi_i,
             "status": np.where(np.isfinite(hi_i) & np.isfinite(lo_i), "certified", "unbounded"),
         }))
-    pruned = np.asarray(model.prune_report.contacts, dtype=np.int64)
-    if pruned.size:
-        ij = np.asarray(model.prune_report.contact_grains, dtype=np.int64).reshape(-1, 2)
-        for comp in names:
-            zero = np.zeros(pruned.size)
-            frames.append(pd.DataFrame({
-                "contact": pruned, "component": comp, "i": ij[:, 0], "j": ij[:, 1], "min": zero, "max": zero,
-                "min_solver": zero, "max_solver": zero, "min_lower": zero, "min_upper": zero,
-                "max_lower": zero, "max_upper": zero, "status": "rattler"}))
-    table = pd.concat(frames, ignore_index=True)
-    order = {c: q for q, c in enumerate(model.component_names)}
-    table = table.assign(_o=table["component"].map(order)).sort_values(["contact", "_o"]).drop(columns="_o")
-    return table.set_index(["contact", "component"])
+    zero = dict.fromkeys(("min_solver", "max_solver", "min_lower", "min_upper", "max_lower", "max_upper"), 0.0)
+    return with_rattlers(model, names, pd.concat(frames, ignore_index=True), asked, zero)
 
 
 def _eta_columns(table: pd.DataFrame) -> tuple[pd.DataFrame, float]:
@@ -437,14 +427,13 @@ def _eta_columns(table: pd.DataFrame) -> tuple[pd.DataFrame, float]:
     s_lo = float(np.mean(0.5 * (mlo + Mlo)[sel])) if sel.any() else float("nan")
     s_hi = float(np.mean(0.5 * (mhi + Mhi)[sel])) if sel.any() else float("nan")
     with np.errstate(divide="ignore", invalid="ignore"):
-        eta_n = np.where(mid > floor, (hi - lo) / mid, np.nan)
         # eta = 2 (M - m) / (M + m) grows with M and falls with m (m >= 0)
         e_lo_n = np.where(mhi + Mlo > 0, 2 * np.maximum(Mlo - mhi, 0) / (Mlo + mhi), 0.0)
         e_hi_n = np.where(mlo + Mhi > 2 * floor, 2 * (Mhi - mlo) / (Mhi + mlo), np.inf)
-        eta_t = np.where(mean_normal > floor, (hi - lo) / mean_normal, np.nan)
         e_lo_t = np.maximum(Mlo - mhi, 0) / s_hi
         e_hi_t = np.where(s_lo > 0, (Mhi - mlo) / s_lo, np.inf)
-    eta = np.where(normal, eta_n, eta_t)
+    # the point estimate is the one every sweep reports (fneopt.bounds.add_eta, auto normalisation)
+    eta = add_eta(table, "auto")[0]["eta"].to_numpy().copy()
     e_lo = np.where(normal, e_lo_n, e_lo_t)
     e_hi = np.where(normal, e_hi_n, e_hi_t)
     eta[~live] = np.nan

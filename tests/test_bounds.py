@@ -47,6 +47,12 @@ def test_rattler_contacts_are_reported_with_zero_force():
     assert row["status"] == "rattler" and row["min"] == 0 and row["max"] == 0 and np.isnan(row["eta"])
     assert (row["i"], row["j"]) == (0, 16)
     assert result.eta_mean == pytest.approx(2.0, abs=1e-7)
+    # only what is asked: a subset without the rattler has no rattler row; asking for it shows it
+    model = build_model(net)
+    assert list(contact_bounds(model, contacts=[3]).table.index) == [(3, "n")]
+    assert list(contact_bounds(model, contacts=[3, 48]).table.index) == [(3, "n"), (48, "n")]
+    with pytest.raises(ModelError, match="unknown contact ids \\[999\\]"):
+        contact_bounds(model, contacts=[999])
 
 
 def test_contact_subset_and_components():

@@ -344,7 +344,7 @@ def certified_bounds(
         bar.close()
 
     scale = model.force_scale
-    table = bounds_table(model, names, rows, attained_min_val, attained_max)
+    table = bounds_table(model, names, rows, attained_min_val, attained_max, selection.asked_rattlers())
     table, eta_by, undefined, norm_name = add_eta(table, normalisation)
     extra = _interval_columns(model, names, rows, lower_min, upper, path_min, path_max)
     table = table.join(extra, how="left")
@@ -352,7 +352,6 @@ def certified_bounds(
     rattler = table["status"] == "rattler"
     table.loc[rattler, ["min_lower", "max_upper", "width"]] = 0.0
     table.loc[rattler, ["path_min", "path_max"]] = "rattler"
-    table = selection.restrict_rattlers(table)
     widths = table["width"].to_numpy()
     finite = np.isfinite(widths)
     worst = float(np.max(widths[finite], initial=0.0))

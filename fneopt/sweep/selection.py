@@ -6,7 +6,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from fneopt.errors import ModelError
 from fneopt.model import ForceModel
@@ -52,16 +51,14 @@ class Selection:
         unknown = [c for c in names if c not in model.component_names]
         if unknown:
             raise ModelError(f"unknown components {unknown}; this model has {list(model.component_names)}")
-        net = model.network
         keep = np.ones(model.n_contacts, dtype=bool)
         if self.contacts is not None:
-            wanted = np.asarray(self.contacts, dtype=np.int64)
-            known = np.concatenate([net.contact_id, np.asarray(model.prune_report.contacts, dtype=np.int64)])
-            missing = np.setdiff1d(wanted, known)
-            if missing.size:
-                raise ModelError(f"unknown contact ids {missing[:10].tolist()}: "
-                                 f"the network has ids 0..{model.input_contacts - 1}")
-            keep &= np.isin(net.contact_id, wanted)
+            from fneopt.bounds import contact_rows
+
+            picked, _ = contact_rows(model, self.contacts)
+            only = np.zeros(model.n_contacts, dtype=bool)
+            only[picked] = True
+            keep &= only
         if self.region is not None:
             keep &= self._in_region(model)
         rows = np.flatnonzero(keep)
@@ -92,15 +89,14 @@ class Selection:
             point = frac - np.floor(frac)
         return np.all((point >= box[:, 0]) & (point <= box[:, 1]), axis=1)
 
-    def restrict_rattlers(self, table: pd.DataFrame) -> pd.DataFrame:
-        """Keep the rattler rows only for asked-for contacts (all of them when no contact list was given)."""
-        rattler = table["status"] == "rattler"
-        if self.contacts is None and self.region is None and self.sample is None:
-            return table
-        keep = ~rattler
+    def asked_rattlers(self) -> np.ndarray | None:
+        """Input ids whose rattler rows the table shows: the asked contacts, none for a region or a
+        sample (rattlers have no force to sample), every one when nothing narrows the contacts."""
         if self.contacts is not None:
-            keep |= rattler & table.index.get_level_values("contact").isin(list(self.contacts))
-        return table[keep]
+            return np.asarray(self.contacts, dtype=np.int64)
+        if self.region is not None or self.sample is not None:
+            return np.zeros(0, dtype=np.int64)
+        return None
 
     def describe(self, model: ForceModel, rows: np.ndarray, names: tuple[str, ...]) -> dict[str, Any]:
         """What was asked and how many load-bearing contacts it selected (JSON-ready)."""
