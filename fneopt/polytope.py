@@ -15,13 +15,16 @@ plain :class:`fneopt.solve.ConicProblem`. Steps:
    with ``sigma_k = 0`` is either at its apex everywhere (``x_n = x_t = 0``) or the whole set lies
    on one ray of its surface (``x_t = mu u x_n`` for a fixed unit vector ``u``).
 3. :func:`reduce`: the implicit equalities join ``A_eq``; the affine hull of the restricted
-   equalities is parametrised by ``B``, an orthonormal basis of their null space (dense QR with
-   column pivoting, so up to a few thousand variables: :data:`DENSE_HULL_LIMIT`), and ``x0``, the
+   equalities is parametrised by ``B``, an orthonormal basis of their null space, and ``x0``, the
    relative-interior point projected onto the hull. Inequalities become dense rows in ``w``.
+   Up to :data:`SPARSE_HULL_ABOVE` variables ``B`` comes from a dense QR with column pivoting of
+   ``A^T`` (an n x n ``Q``); above, from :func:`sparse_affine_hull`, which never forms an n x n or
+   m x n dense array: a sparse factorisation of ``A A^T`` gives the projector onto ``null(A)``,
+   applied to a random n x (k + p) block and orthonormalised thinly (memory O(n k), a 2D
+   N = 5000 packing's n ~ 11000, k ~ 1700 in ~150 MB).
 
 Because ``B`` is orthonormal, Euclidean lengths (Chebyshev radii) and volumes (the flat measure)
-in ``w`` equal those in ``x`` within the hull. Any other full-rank basis (a sparse one, for large
-packings) keeps the uniform measure uniform (constant Jacobian) but not the radii.
+in ``w`` equal those in ``x`` within the hull, whichever way it was computed.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
+import scipy.sparse.linalg
 
 from fneopt.errors import ModelError, SolverError, VerificationError, require_model
 from fneopt.model import ForceModel
@@ -40,6 +44,20 @@ Target = ForceModel | ConicProblem
 
 #: largest number of variables for the dense QR basis of the affine hull (Q is n x n float64)
 DENSE_HULL_LIMIT = 8000
+#: ``hull="auto"`` uses the sparse null-space basis above this many variables (the dense one up to it)
+SPARSE_HULL_ABOVE = DENSE_HULL_LIMIT
+#: sparse hull: ``delta`` of the factorised ``A A^T + delta I`` (rows scaled to unit norm); rows
+#: within ~sqrt(delta) (relative) of the others' span count as dependent
+HULL_REGULARISATION = 1e-13
+#: sparse hull: extra random columns beyond the expected null-space dimension (the rank gap shows)
+HULL_OVERSAMPLE = 16
+#: sparse hull: singular values of the projected random block below this times sqrt(n) (the scale
+#: of the block's own) are row-space residue; those of the null-space part are >= ~p / (2 sqrt(k))
+HULL_GAP_RTOL = 1e-8
+#: sparse hull: largest ``|A_i B| / ||A_i||`` accepted (else the projection is applied again)
+HULL_RESIDUAL = 1e-11
+#: sparse hull: columns per block when the projector is applied (bounds the m x block work array)
+HULL_BLOCK = 256
 #: implicit-equality test: a row is implicit when its slack variable is below this at the optimum
 IMPLICIT_THRESHOLD = 0.5
 #: relative tolerance (times the largest |R_ii|, times max(shape)) of the rank decision in the QR
@@ -315,6 +333,8 @@ class ReducedPolytope:
         Indices of the cones still active (not at the apex or on a ray).
     Bn, xn0, Bt, xt0, mu
         Cone data: ``x_n = xn0 + Bn w`` (K,), (K, dim); ``x_t = xt0 + Bt w`` (K, 2), (K, 2, dim).
+    hull_method
+        ``"dense"`` (QR of ``A^T``) or ``"sparse"`` (:func:`sparse_affine_hull`).
     """
 
     form: LinearForm
@@ -333,6 +353,7 @@ class ReducedPolytope:
     Bt: np.ndarray
     xt0: np.ndarray
     mu: float
+    hull_method: str = "dense"
 
     @property
     def dim(self) -> int:
@@ -363,8 +384,20 @@ class ReducedPolytope:
 
 
 def reduce(target: Target | LinearForm, solver: str = "auto", options: SolverOptions | None = None,
-           implicit: ImplicitEqualities | None = None) -> ReducedPolytope:
+           implicit: ImplicitEqualities | None = None, hull: str = "auto") -> ReducedPolytope:
     """Reduce a force model or conic problem to its affine hull (module docstring).
+
+    Parameters
+    ----------
+    target
+        A force model, a conic problem or its :class:`LinearForm`.
+    solver, options
+        Backend and options of the implicit-equality search.
+    implicit
+        Precomputed :func:`find_implicit_equalities` of the form.
+    hull
+        ``"auto"`` (dense up to :data:`SPARSE_HULL_ABOVE` variables, sparse above), ``"dense"``
+        or ``"sparse"``; see :func:`affine_hull`.
 
     Returns
     -------
@@ -374,15 +407,14 @@ def reduce(target: Target | LinearForm, solver: str = "auto", options: SolverOpt
     Raises
     ------
     ModelError
-        More than :data:`DENSE_HULL_LIMIT` variables (a sparse basis is not implemented yet).
+        ``hull="dense"`` with more than :data:`DENSE_HULL_LIMIT` variables, an unknown ``hull``,
+        or a sparse basis that does not reach :data:`HULL_RESIDUAL`.
     InfeasibleError
         The set is empty.
     """
     form = target if isinstance(target, LinearForm) else linear_form(target)
     n = form.n_vars
-    if n > DENSE_HULL_LIMIT:
-        raise ModelError(f"{n} variables exceed the dense affine-hull limit {DENSE_HULL_LIMIT}; "
-                         "a sparse null-space basis is not implemented yet")
+    method = _hull_method(hull, n)
     imp = implicit or find_implicit_equalities(form, solver, options)
     extra_rows = [form.G[imp.rows]]
     extra_rhs = [form.h[imp.rows]]
@@ -399,7 +431,7 @@ def reduce(target: Target | LinearForm, solver: str = "auto", options: SolverOpt
         extra_rhs.append(np.zeros(2))
     A_hull = sp.vstack([form.A_eq] + extra_rows, format="csr")
     b_hull = np.concatenate([form.b_eq] + extra_rhs)
-    x0, basis = affine_hull(A_hull, b_hull, imp.relative_interior)
+    x0, basis = affine_hull(A_hull, b_hull, imp.relative_interior, method=method)
 
     # linear rows that still constrain: not implicit, with a non-zero projection onto the hull;
     # a surface-ray cone leaves x_n >= 0 behind as a linear row
@@ -427,16 +459,37 @@ def reduce(target: Target | LinearForm, solver: str = "auto", options: SolverOpt
     return ReducedPolytope(
         form=form, implicit=imp, A_hull=A_hull, b_hull=b_hull, x0=x0, basis=basis,
         G=np.ascontiguousarray(G_red[keep]), h=h_red[keep], rows=row_ids[keep], row_norm=norms[keep],
-        cones=cones, Bn=basis[cn], xn0=x0[cn], Bt=basis[ct], xt0=x0[ct], mu=form.mu,
+        cones=cones, Bn=basis[cn], xn0=x0[cn], Bt=basis[ct], xt0=x0[ct], mu=form.mu, hull_method=method,
     )
 
 
-def affine_hull(A: sp.spmatrix, b: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _hull_method(hull: str, n: int) -> str:
+    """``"dense"`` or ``"sparse"`` for ``hull`` (auto, dense, sparse) at ``n`` variables."""
+    if hull == "auto":
+        return "sparse" if n > SPARSE_HULL_ABOVE else "dense"
+    if hull == "dense":
+        if n > DENSE_HULL_LIMIT:
+            raise ModelError(f"{n} variables exceed the dense affine-hull limit {DENSE_HULL_LIMIT}; "
+                             "use hull='sparse' (or 'auto')")
+        return hull
+    if hull == "sparse":
+        return hull
+    raise ModelError(f"hull must be auto, dense or sparse, got {hull!r}")
+
+
+def affine_hull(A: sp.spmatrix, b: np.ndarray, point: np.ndarray, method: str = "auto"
+                ) -> tuple[np.ndarray, np.ndarray]:
     """``(x0, B)``: ``point`` projected onto ``{A x = b}`` and an orthonormal basis of ``null(A)``.
 
-    Dense QR with column pivoting of ``A^T``; rows found dependent (rank tolerance
-    ``max(shape) eps |R_00|``) are dropped. ``x0 = point - A^+ (A point - b)``.
+    ``method="dense"``: QR with column pivoting of ``A^T`` (an n x n ``Q``); rows found dependent
+    (rank tolerance ``max(shape) eps |R_00|``) are dropped, ``x0 = point - A^+ (A point - b)``.
+    ``"sparse"``: :func:`sparse_affine_hull`. ``"auto"``: sparse above :data:`SPARSE_HULL_ABOVE`
+    variables. Both give the same null space (the projectors ``B B^T`` agree to rounding); the
+    bases themselves differ by an orthogonal k x k rotation.
     """
+    method = _hull_method(method, A.shape[1])
+    if method == "sparse":
+        return sparse_affine_hull(A, b, point)
     n = A.shape[1]
     point = np.asarray(point, dtype=float)
     if A.shape[0] == 0:
@@ -453,3 +506,94 @@ def affine_hull(A: sp.spmatrix, b: np.ndarray, point: np.ndarray) -> tuple[np.nd
     y = scipy.linalg.solve_triangular(R[:rank, :rank], residual, trans="T", check_finite=False)
     x0 = point - Q1 @ y
     return x0, np.ascontiguousarray(Q[:, rank:])
+
+
+def sparse_affine_hull(A: sp.spmatrix, b: np.ndarray, point: np.ndarray, seed: int = 0
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """``(x0, B)`` as :func:`affine_hull`, without any n x n or m x n dense array.
+
+    Parameters
+    ----------
+    A, b
+        Equalities ``A x = b`` (sparse, m x n; dependent and zero rows allowed).
+    point
+        Point to project onto ``{A x = b}``.
+    seed
+        Seed of the random block (fixed: the basis is reproducible).
+
+    Returns
+    -------
+    x0, B
+        ``point`` projected onto the hull (shape (n,)) and an orthonormal basis of ``null(A)``
+        (n x k, C-contiguous).
+
+    Raises
+    ------
+    ModelError
+        The basis does not reach :data:`HULL_RESIDUAL` (rows dependent to about
+        ``sqrt(HULL_REGULARISATION)``: use the dense method).
+
+    Notes
+    -----
+    Rows are scaled to unit norm (``A_s``) and ``K = A_s A_s^T + delta I`` is factorised once by
+    SuperLU in symmetric mode (minimum-degree ordering, diagonal pivots: ``K`` is positive
+    definite). ``P X = X - A_s^T K^{-1} A_s X`` is then the orthogonal projector onto
+    ``null(A)`` up to a factor ``delta / (delta + s^2)`` on each row-space direction of singular
+    value ``s``; an exactly dependent row only adds an ``A_s^T``-invisible direction to ``K``,
+    so dependent rows need no detection. Pivots ~ ``delta`` count them, which gives the expected
+    dimension ``k = n - m + n_dependent``. ``Y = P P Omega`` with a Gaussian n x (k + p) block
+    ``Omega`` spans ``null(A)``; a thin QR of ``Y`` and the SVD of its ``R`` find the rank gap
+    (singular values below :data:`HULL_GAP_RTOL` ``sqrt(n)`` are row-space residue) and the
+    k leading directions; a last projection and thin QR make ``A B`` vanish to rounding. A block
+    without a gap (more dependent rows than counted) is redrawn with 4x the oversampling.
+    Memory: the factor of ``K`` (sparse) and a few n x (k + p) arrays; time: O(n k^2) dense
+    work plus ``k + p`` sparse solves.
+    """
+    A = sp.csr_matrix(A, dtype=float)
+    n = A.shape[1]
+    point = np.array(point, dtype=float)
+    norms = np.sqrt(np.asarray(A.multiply(A).sum(axis=1)).ravel())
+    live = norms > 0
+    if not np.any(live):
+        return point, np.eye(n)
+    As = (sp.diags(1.0 / norms[live]) @ A[live]).tocsr()
+    bs = np.asarray(b, dtype=float)[live] / norms[live]
+    AsT = As.T.tocsr()
+    m = As.shape[0]
+    K = (As @ AsT).tocsc() + HULL_REGULARISATION * sp.identity(m, format="csc")
+    lu = scipy.sparse.linalg.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                  options={"SymmetricMode": True})
+    n_dependent = int(np.sum(np.abs(lu.U.diagonal()) < 1e4 * HULL_REGULARISATION))
+
+    def project(X: np.ndarray) -> np.ndarray:
+        for j in range(0, X.shape[1], HULL_BLOCK):
+            block = X[:, j:j + HULL_BLOCK]
+            block -= AsT @ lu.solve(np.asarray(As @ block))
+        return X
+
+    for _ in range(3):
+        point -= AsT @ lu.solve(As @ point - bs)
+    k_expected = min(max(n - m, 0) + n_dependent, n)
+    rng = np.random.default_rng(seed)
+    oversample = HULL_OVERSAMPLE
+    while True:
+        r = min(k_expected + oversample, n)
+        Y = project(project(rng.standard_normal((n, r))))
+        Q, R = scipy.linalg.qr(Y, mode="economic", overwrite_a=True, check_finite=False)
+        del Y
+        U, s, _ = scipy.linalg.svd(R, check_finite=False)
+        k = int(np.sum(s > HULL_GAP_RTOL * np.sqrt(n)))
+        if k < r or r == n:
+            break
+        oversample *= 4
+    if k == 0:
+        return point, np.zeros((n, 0))
+    B = Q @ U[:, :k]
+    del Q
+    for _ in range(3):
+        B = scipy.linalg.qr(project(B), mode="economic", overwrite_a=True, check_finite=False)[0]
+        residual = float(np.max(np.abs(As @ B), initial=0.0))
+        if residual <= HULL_RESIDUAL:
+            return point, np.ascontiguousarray(B)
+    raise ModelError(f"the sparse affine-hull basis leaves |A B| = {residual:.1e} (rows nearly dependent); "
+                     "use hull='dense'")
