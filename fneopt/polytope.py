@@ -544,8 +544,9 @@ def sparse_affine_hull(A: sp.spmatrix, b: np.ndarray, point: np.ndarray, seed: i
     dimension ``k = n - m + n_dependent``. ``Y = P P Omega`` with a Gaussian n x (k + p) block
     ``Omega`` spans ``null(A)``; a thin QR of ``Y`` and the SVD of its ``R`` find the rank gap
     (singular values below :data:`HULL_GAP_RTOL` ``sqrt(n)`` are row-space residue) and the
-    k leading directions; a last projection and thin QR make ``A B`` vanish to rounding. A block
-    without a gap (more dependent rows than counted) is redrawn with 4x the oversampling.
+    k leading directions (a projection and thin QR follow while ``|A_s B|`` exceeds
+    :data:`HULL_RESIDUAL`). A block without a gap (more dependent rows than counted) is drawn
+    again with 4x the oversampling.
     Memory: the factor of ``K`` (sparse) and a few n x (k + p) arrays; time: O(n k^2) dense
     work plus ``k + p`` sparse solves.
     """
@@ -591,9 +592,9 @@ def sparse_affine_hull(A: sp.spmatrix, b: np.ndarray, point: np.ndarray, seed: i
     B = Q @ U[:, :k]
     del Q
     for _ in range(3):
-        B = scipy.linalg.qr(project(B), mode="economic", overwrite_a=True, check_finite=False)[0]
         residual = float(np.max(np.abs(As @ B), initial=0.0))
         if residual <= HULL_RESIDUAL:
             return point, np.ascontiguousarray(B)
+        B = scipy.linalg.qr(project(B), mode="economic", overwrite_a=True, check_finite=False)[0]
     raise ModelError(f"the sparse affine-hull basis leaves |A B| = {residual:.1e} (rows nearly dependent); "
                      "use hull='dense'")

@@ -185,6 +185,7 @@ class SampleResult:
             "rows": int(self.w.shape[0]),
             "chains": self.n_chains,
             "dimension": self.poly.dim,
+            "hull": self.poly.hull_method,
             "thin": self.thin,
             "burn_in": self.burn_in,
             "steps_per_chain": self.steps,
