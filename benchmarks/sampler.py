@@ -17,12 +17,22 @@ hopsy's C++ is compiled at install time). Every row is run with ``--seeds`` seed
 are printed; the ratio line is fneopt's median ESS/s over the better hopsy row's, measured in the
 same run (the machine is shared: compare ratios, not absolute figures).
 
-    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/sampler.py [--quick] [--ess E] [--hopsy-draws N]
+``--large`` adds the scale rows (fneopt only; hopsy's dense setup does not reach them): 2D
+N = 5000 frictionless and N = 2000 mu = 0.5 packings, ``fneopt sample --n 10000 --stats-only``
+as a separate process (the sparse null-space basis of :func:`fneopt.polytope.sparse_affine_hull`),
+with its wall time, peak resident memory (the process's ``ru_maxrss``; issue 13 asks <= 4 GB) and
+worst constraint residual.
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/sampler.py [--quick] [--ess E] [--hopsy-draws N] [--large]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import tempfile
 import time
 import warnings
@@ -47,6 +57,33 @@ def cases(quick: bool):
     yield "jammed 2D N=300, mu=0.5", build_model(jammed(300, 2, pressure=1e-2, seed=1), mu=0.5)
     yield "jammed 3D N=200, mu=0.5 (cones)", build_model(jammed(200, 3, pressure=1e-2, seed=1), mu=0.5)
     yield "triangular L=10, frictionless", build_model(triangular(10))
+
+
+#: scale rows of ``--large``: (name, grains, mu)
+LARGE = (("jammed 2D N=5000, frictionless", 5000, None), ("jammed 2D N=2000, mu=0.5", 2000, 0.5))
+
+
+def run_large(n_grains: int, mu: float | None, seed: int, tmp: Path) -> dict:
+    """``fneopt sample --n 10000 --stats-only`` of a fresh packing in its own process: seconds, peak RSS."""
+    net, out = tmp / f"jam{n_grains}.json", tmp / "large.npz"
+    cli = [sys.executable, "-m", "fneopt"]
+    subprocess.run(cli + ["scene", "jammed", "--n", str(n_grains), "--pressure", "1e-2", "--seed", str(seed),
+                          "--out", str(net)], check=True, capture_output=True)
+    cmd = cli + ["sample", str(net), "--pressure", "1e-2", "--n", "10000", "--seed", str(seed), "--stats-only",
+                 "--no-progress", "--json", "--out", str(out)] + ([] if mu is None else ["--mu", str(mu)])
+    with open(tmp / "large.json", "w+") as log:
+        start = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.DEVNULL)
+        _, status, usage = os.wait4(proc.pid, 0)
+        seconds = time.perf_counter() - start
+        log.seek(0)
+        stdout = log.read()
+    if status:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({status}): {stdout[-2000:]}")
+    peak_kib = usage.ru_maxrss   # KiB on Linux
+    summary = json.loads(stdout)
+    return {"dim": summary["dimension"], "hull": summary["hull"], "seconds": seconds, "peak_gib": peak_kib / 2**20,
+            "residual": summary["max_residual"], "min_ess": summary["min_ess"]}
 
 
 def median_of(runs: list[dict]) -> dict:
@@ -86,6 +123,7 @@ def main() -> None:
                     help="skip hopsy.round above this dimension (PolyRound took 110 s at 79 here)")
     ap.add_argument("--seed", type=int, default=1, help="first seed")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per row (medians are printed)")
+    ap.add_argument("--large", action="store_true", help="add the N=5000 / N=2000 scale rows (one seed each)")
     args = ap.parse_args()
     seeds = range(args.seed, args.seed + (1 if args.quick else max(1, args.seeds)))
     try:
@@ -119,6 +157,11 @@ def main() -> None:
                 best = max(hopsy_rows, key=lambda lr: lr[1]["ess_per_s"])
                 print(f"{name:34s} {poly.dim:5d} ratio fneopt / best hopsy ({best[0]}): "
                       f"{rows[0][1]['ess_per_s'] / best[1]['ess_per_s']:.2f}x", flush=True)
+        for name, n_grains, mu in LARGE if args.large else ():
+            r = run_large(n_grains, mu, args.seed, Path(tmp))
+            print(f"{name:34s} {r['dim']:5d} fneopt sample --n 10000 ({r['hull']} hull): {r['seconds']:.1f} s, "
+                  f"peak RSS {r['peak_gib']:.2f} GiB, min ESS {r['min_ess']:.0f}, max residual {r['residual']:.1e}",
+                  flush=True)
 
 
 if __name__ == "__main__":
