@@ -46,6 +46,8 @@ EXACT_ZERO_TOL = 1e-9
 AGGREGATE_MIN_GAIN = 2
 #: at most this many aggregate LPs
 AGGREGATE_MAX_ROUNDS = 12
+#: sweeps over fewer than this fraction of the contacts keep Clarabel's iterative refinement
+SUBSET_REFINE_FRACTION = 0.5
 #: rounds of re-certifying deferred answers as the proven maxima tighten
 RECERTIFY_ROUNDS = 2
 
@@ -297,8 +299,11 @@ def certified_bounds(
     setup = time.perf_counter() - start
 
     deferred: list[tuple[int, int, np.ndarray, np.ndarray]] = []
-    solver = ObjectiveSolver(model, cert, error_scaled, exact)
-    with _runner(model, cert, error_scaled, exact, n_workers, scheduler, dask, store, bar, chunk_size) as run:
+    # the proven maxima tighten every certificate only when most contacts' maxima are computed
+    refine = int(normal.sum()) < SUBSET_REFINE_FRACTION * m
+    solver = ObjectiveSolver(model, cert, error_scaled, exact, refine)
+    with _runner(model, cert, error_scaled, exact, refine, n_workers, scheduler, dask, store, bar,
+                 chunk_size) as run:
         # 1. maxima (and tangential minima); answers wider than the error wait for the maxima
         for chunk in run(first, Stage("first", defer=True)):
             absorb(chunk)
@@ -466,7 +471,7 @@ class Stage:
 
 
 @contextmanager
-def _runner(model, cert, error_scaled, exact, n_workers, scheduler, use_dask, store, bar, chunk_size):
+def _runner(model, cert, error_scaled, exact, refine, n_workers, scheduler, use_dask, store, bar, chunk_size):
     """A function ``run(objectives)`` that yields finished chunks (from the checkpoint or solved)."""
 
     def split(objectives, stage):
@@ -512,7 +517,8 @@ def _runner(model, cert, error_scaled, exact, n_workers, scheduler, use_dask, st
                         yield chunk
                     else:
                         todo = rest
-                futures = {client.submit(_dask_chunk, model_f, interior_f, error_scaled, exact, cols, senses, stage,
+                futures = {client.submit(_dask_chunk, model_f, interior_f, error_scaled, exact, refine, cols, senses,
+                                         stage,
                                          pure=False): key for key, cols, senses in todo}
                 for future in as_completed(futures):
                     yield finished(futures[future], future.result())
@@ -525,7 +531,7 @@ def _runner(model, cert, error_scaled, exact, n_workers, scheduler, use_dask, st
 
     def solver() -> ObjectiveSolver:
         if not hasattr(local, "solver"):
-            local.solver = ObjectiveSolver(model, cert, error_scaled, exact)
+            local.solver = ObjectiveSolver(model, cert, error_scaled, exact, refine)
             solvers.append(local.solver)
         return local.solver
 
@@ -558,7 +564,7 @@ def _runner(model, cert, error_scaled, exact, n_workers, scheduler, use_dask, st
         yield run
 
 
-def _dask_chunk(model, interior, error_scaled, exact, cols, senses, stage):
+def _dask_chunk(model, interior, error_scaled, exact, refine, cols, senses, stage):
     """Worker side of a dask chunk: one certifier and solver per worker process, reused."""
     from dask.distributed import get_worker
 
@@ -567,10 +573,10 @@ def _dask_chunk(model, interior, error_scaled, exact, cols, senses, stage):
         cache = worker.__dict__.setdefault("_fneopt_sweep_solvers", {})
     except ValueError:  # pragma: no cover - not on a worker
         cache = {}
-    key = (id(model), error_scaled, exact, threading.get_ident())
+    key = (id(model), error_scaled, exact, refine, threading.get_ident())
     if key not in cache:
         cache.clear()
-        cache[key] = ObjectiveSolver(model, Certifier(model, interior=interior), error_scaled, exact)
+        cache[key] = ObjectiveSolver(model, Certifier(model, interior=interior), error_scaled, exact, refine)
     return solve_chunk(cache[key], cols, senses, stage)
 
 

@@ -104,13 +104,19 @@ class ObjectiveSolver:
         Certified error per bound, scaled force units (``inf`` with ``exact``).
     exact
         Only the ``exact`` path: vertex-exact answers, certified by the vertex's multipliers.
+    refine
+        Keep Clarabel's iterative refinement on the first path of frictionless LPs. Off, a solve is
+        ~20% faster and its interval wider; a sweep over most contacts certifies those intervals again
+        with every proven maximum, a small subset cannot (its maxima bound few contacts).
     """
 
-    def __init__(self, model: ForceModel, certifier: Certifier, error: float, exact: bool = False):
+    def __init__(self, model: ForceModel, certifier: Certifier, error: float, exact: bool = False,
+                 refine: bool = False):
         self.model = model
         self.certifier = certifier
         self.error = float(error)
         self.exact = bool(exact)
+        self.refine = bool(refine)
         #: proven maxima of the scaled normal forces used by the certificates (None: the box's alone)
         self.fn_max: np.ndarray | None = None
         self._tolerance = ipm_tolerance(self.error) if np.isfinite(self.error) else 1e-8
@@ -124,7 +130,7 @@ class ObjectiveSolver:
                 tol = self._tolerance if path == 0 else max(self._tolerance / TIGHT_FACTOR, IPM_TOLERANCE_RANGE[0])
                 # the first path skips Clarabel's iterative refinement on LPs (20% faster per solve; its
                 # wider intervals are certified again with the proven maxima), the tight path keeps it
-                refine = path == 1 or self.model.has_cones or self.model.G.shape[0] > 0
+                refine = self.refine or path == 1 or self.model.has_cones or self.model.G.shape[0] > 0
                 self._sessions[path] = get_backend("clarabel").open(self.model, SolverOptions(tolerance=tol,
                                                                                               refinement=refine))
         return self._sessions[path]
@@ -145,7 +151,9 @@ class ObjectiveSolver:
         if sense not in ("max", "min"):
             raise ModelError(f"sense must be 'max' or 'min', got {sense!r}")
         c = np.asarray(c, dtype=float)
-        paths = (2,) if self.exact else ((0, 1, 2) if not self.model.has_cones else (0, 1))
+        # LPs go from the first interior point straight to the crossover vertex (cheaper than a 100x tighter
+        # interior point at N = 2500, and certain to certify); cones have no vertex path
+        paths = (2,) if self.exact else ((0, 2) if not self.model.has_cones else (0, 1))
         paths = tuple(p for p in paths if p >= start) or paths[-1:]
         if self.exact and self.model.has_cones:
             raise ModelError("exact (vertex) bounds need an LP; with 3D cones use a certified error instead")
