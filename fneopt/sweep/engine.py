@@ -229,7 +229,8 @@ def certified_bounds(
     if n_workers < 1:
         raise ModelError(f"workers must be at least 1, got {workers}")
 
-    cert = certifier or Certifier(model, method="relative-interior")
+    # the relative-interior point by Clarabel: 64 s against 306 s by HiGHS at N = 10^4 (1.4 s / 3.6 s at 1500)
+    cert = certifier or Certifier(model, method="relative-interior", solver="clarabel")
     m = model.n_contacts
     mean_force_scaled = float(np.mean(cert.interior.x[:m])) if m else 1.0
     error_scaled = np.inf if exact else float(error) * mean_force_scaled

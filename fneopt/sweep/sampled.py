@@ -110,7 +110,7 @@ def sampled_eta(
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     population = model.n_contacts
     order = rng.permutation(population)  # the draw: a prefix of one random order
-    cert = Certifier(model, method="relative-interior")
+    cert = Certifier(model, method="relative-interior", solver="clarabel")
     k = min(int(sample), population)
     while True:
         ids = tuple(int(v) for v in model.network.contact_id[np.sort(order[:k])])
