@@ -428,8 +428,7 @@ ENTRY_CASES: tuple[HardCase, ...] = (
         "floating-cluster-net-load", InfeasibleError, _FLOATING)),
     _c("rattler-chain", "r = sqrt(48/15), chain fn = 0",
        _center_exact("rattler-chain", lambda: lattice_radius(16), fn=_rattler_fn, dimension=15)),
-    _c("N=1e4-square", "ModelError: dense affine-hull limit (20000 variables)",
-       _center_error("N=1e4-square", ModelError, "dense affine-hull limit")),
+    _c("N=1e4-square", "sparse affine hull (20000 variables): HiGHS and Clarabel agree", _center_cross("N=1e4-square")),
     _c("4d-packing", "HiGHS and Clarabel agree (d = 4)", _center_cross("4d-packing")),
     # ------------------------------------------------------------------ sampler
     _s("triangular-degenerate", "draws verify, inside bounds"),
@@ -456,8 +455,7 @@ ENTRY_CASES: tuple[HardCase, ...] = (
     _s("floating-cluster-net-load", "InfeasibleError naming the cluster",
        _sample_error("floating-cluster-net-load", InfeasibleError, _FLOATING)),
     _s("rattler-chain", "draws verify, inside bounds"),
-    _s("N=1e4-square", "ModelError: dense affine-hull limit", _sample_error("N=1e4-square", ModelError,
-                                                                          "dense affine-hull limit")),
+    _s("N=1e4-square", "sparse affine hull (20000 variables): draws verify, inside bounds", slow=True),
     _s("4d-packing", "draws verify, inside bounds (12 contacts)"),
     # ------------------------------------------------------------------ yield limit
     _y("triangular-degenerate", "tau_m = triangular_tau_m(phi) (L = 6)", _shear_triangular),
