@@ -230,7 +230,7 @@ def certified_bounds(
         raise ModelError(f"workers must be at least 1, got {workers}")
 
     # the relative-interior point by Clarabel: 64 s against 306 s by HiGHS at N = 10^4 (1.4 s / 3.6 s at 1500)
-    cert = certifier or Certifier(model, method="relative-interior", solver="clarabel")
+    cert = certifier or _certifier(model)
     m = model.n_contacts
     mean_force_scaled = float(np.mean(cert.interior.x[:m])) if m else 1.0
     error_scaled = np.inf if exact else float(error) * mean_force_scaled
@@ -374,6 +374,17 @@ def certified_bounds(
         chunks_loaded=store.loaded if store else 0, chunks_written=store.written if store else 0,
         selection=selection.describe(model, rows, names), status=status,
     )
+
+
+def _certifier(model: ForceModel) -> Certifier:
+    """The sweep's certifier; an empty polytope is reported in the model's words (what is imposed)."""
+    from fneopt.errors import InfeasibleError
+    from fneopt.solve.verified import describe_imposed
+
+    try:
+        return Certifier(model, method="relative-interior", solver="clarabel")
+    except InfeasibleError as exc:
+        raise InfeasibleError(describe_imposed(model), exc.rows) from None
 
 
 def _status(table: pd.DataFrame, exact: bool, error: float) -> str:
