@@ -150,7 +150,8 @@ def _sampled_bounds(args, net, model, norm, show_progress) -> int:
     return 0
 
 
-def _print_certified(net, model, result, out) -> None:
+def _print_components(net, model, result) -> None:
+    """The header line and one line per component (its <eta> and the range of its bounds)."""
     t = result.table
     live = t[t["status"] != "rattler"]
     mu_text = f"mu = {model.mu:g}" if model.frictional else "frictionless"
@@ -161,6 +162,10 @@ def _print_certified(net, model, result, out) -> None:
         if len(rows):
             print(f"  component {comp}: <eta> = {val:.6g}; min in [{rows['min'].min():.6g}, {rows['min'].max():.6g}], "
                   f"max in [{rows['max'].min():.6g}, {rows['max'].max():.6g}]")
+
+
+def _print_certified(net, model, result, out) -> None:
+    _print_components(net, model, result)
     print(f"  global <eta> = {result.eta_mean:.6g} ({result.normalisation}; {result.undefined_eta} undefined)")
     solves = ", ".join(f"{k} {v}" for k, v in result.n_solves.items() if v)
     print(f"  optimisations: {solves}; {result.mins_proven} mins proven without one; {result.seconds:.2f} s on "
@@ -201,15 +206,7 @@ def _fast_bounds(args: argparse.Namespace, net, model, options) -> int:
 
 
 def _print_bounds_summary(net, model, result, out) -> None:
-    t = result.table
-    live = t[t["status"] != "rattler"]
-    mu_text = f"mu = {model.mu:g}" if model.frictional else "frictionless"
-    print(f"{net.source}: {model.input_contacts} contacts, {model.n_contacts} load-bearing "
-          f"({model.prune_report}); {mu_text}")
-    for comp, val in result.eta_mean_by_component.items():
-        rows = live.xs(comp, level="component")
-        print(f"  component {comp}: <eta> = {val:.6g}; min in [{rows['min'].min():.6g}, {rows['min'].max():.6g}], "
-              f"max in [{rows['max'].min():.6g}, {rows['max'].max():.6g}]")
+    _print_components(net, model, result)
     print(f"  global <eta> = {result.eta_mean:.6g} ({result.normalisation}; {result.undefined_eta} undefined)")
     print(f"  {result.lps_solved} optimisations with {result.backend}, {result.lps_skipped} mins proven without one, "
           f"{result.seconds:.2f} s")

@@ -495,16 +495,17 @@ def _runner(model, cert, error_scaled, exact, refine, n_workers, scheduler, use_
             yield chunk_key(cols, senses, stage.name), cols, senses
 
     def stored(objectives, stage):
-        todo = []
+        """Chunks already in the checkpoint, and (key, cols, senses) of those still to solve."""
+        done, todo = [], []
         for key, cols, senses in split(objectives, stage):
             chunk = store.load(key) if store is not None else None
             if chunk is not None and np.array_equal(chunk["cols"], cols) and np.array_equal(chunk["senses"], senses):
                 if bar is not None:
                     bar.update(len(cols))
-                yield None, chunk
+                done.append(chunk)
             else:
                 todo.append((key, cols, senses))
-        yield todo, None
+        return done, todo
 
     def finished(key, chunk):
         if store is not None:
@@ -523,12 +524,8 @@ def _runner(model, cert, error_scaled, exact, refine, n_workers, scheduler, use_
             def run(objectives, stage):
                 from dask.distributed import as_completed
 
-                todo = []
-                for rest, chunk in stored(objectives, stage):
-                    if chunk is not None:
-                        yield chunk
-                    else:
-                        todo = rest
+                done, todo = stored(objectives, stage)
+                yield from done
                 futures = {client.submit(_dask_chunk, model_f, interior_f, error_scaled, exact, refine, cols, senses,
                                          stage,
                                          pure=False): key for key, cols, senses in todo}
@@ -539,23 +536,17 @@ def _runner(model, cert, error_scaled, exact, refine, n_workers, scheduler, use_
         return
 
     local = threading.local()
-    solvers: list[ObjectiveSolver] = []
 
     def solver() -> ObjectiveSolver:
         if not hasattr(local, "solver"):
             local.solver = ObjectiveSolver(model, cert, error_scaled, exact, refine)
-            solvers.append(local.solver)
         return local.solver
 
     with ThreadPoolExecutor(n_workers) as pool:
 
         def run(objectives, stage):
-            todo = []
-            for rest, chunk in stored(objectives, stage):
-                if chunk is not None:
-                    yield chunk
-                else:
-                    todo = rest
+            done, todo = stored(objectives, stage)
+            yield from done
             queue = iter(todo)
             futures = {}
             # keep two chunks per worker in flight: dynamic balancing without a long queue
