@@ -1,45 +1,45 @@
-"""Indeterminacy against friction for real (LAMMPS) packings: z(mu) and <eta>(mu).
+"""Indeterminacy against friction for LAMMPS packings: eta_1, eta_2, eta_3 and z(mu), 2D and 3D.
 
-For each friction coefficient mu and seed, LAMMPS makes a periodic bidisperse packing at that
-mu (:func:`fneopt.scenes.lammps_packing.lammps_packing`: compress, then relax to rest), and
-fneopt bounds every force component of its ensemble under the stress of the DEM's own forces
-(made exactly balanced by the least-squares correction of :func:`fneopt.check.balanced_forces`:
-near-isostatic packings have a stress fixed by their geometry that the DEM's rounding misses).
-The FNE review's result (Unger, Kertesz, Wolf, PRL 94, 178001, 2005; Shaebani et al. 2009): z
-falls as mu grows, while <eta> first rises (the Coulomb cone opens) and then falls (fewer
-contacts), peaking near mu ~ 0.1.
+For each dimension, friction coefficient mu (a log grid from 1e-3 to 10, and 0) and seed, LAMMPS
+makes a periodic bidisperse packing at that mu and a low pressure (``fneopt scene-lammps``:
+compress, then relax to rest; :mod:`_eta_packings` stores each one, so a rerun never remakes
+it). fneopt then takes the force network ensemble of its contact network under the stress of
+the DEM's own forces (made exactly balanced by :func:`fneopt.check.balanced_forces`:
+near-isostatic packings have a stress fixed by their geometry, which the DEM's rounding misses)
+and measures how indeterminate the forces are (:mod:`_eta_measures`):
 
-Per packing (one task of the scan, resumable: finished tasks are kept in OUT/tasks/):
+- ``eta3_*``: <(max - min)> / <f_n> of certified bounds (1e-6 <f>) of K random contacts, by
+  component (``n``, ``t``, ``all``), with a 95% interval (finite-population t);
+- ``eta_1``, ``eta_2``: relative fluctuation of the force vector and mean distance between two
+  uniform samples, over ||<F>||, from chains run to ESS >= 200 and R-hat < 1.05 in every
+  force variable, within a step budget (``sampler`` says which criterion failed, if any);
+- ``z`` (load-bearing: rattlers pruned), ``z_iso`` (2d frictionless, d + 1 frictional),
+  ``n_w`` (force variables - rank of the balance rows) against ``n_w_counting`` =
+  (1/2)(z - z_iso) d_f N; the DEM forces against the model (``max_violation``,
+  ``ensemble_distance``, ``outside``: largest excess of a DEM force over its bounds, / <f_n>).
 
-- ``z``: contact number of the load-bearing grains (rattlers pruned), ``z_iso`` = d + 1 with
-  friction, 2d without;
-- ``eta_mean``: mean over every component of ``(max - min) / <fn midrange>`` (the
-  ``mean-normal`` normalisation: tangential midranges vanish), ``eta_n``/``eta_t`` per
-  component, ``eta_n_midrange``: mean of ``(max - min) / midrange`` over normal components;
-- ``max_violation``: the DEM forces against the model (``fneopt check``), ``balance_correction``:
-  the largest change the exact balance needed, ``ensemble_distance``: max-norm distance to the
-  nearest member of the ensemble, ``outside``: the largest excess of a DEM force component over
-  its bounds (all relative to <fn>; ``outside`` <= 0: inside; it never exceeds the distance);
-- ``eta_1``, ``eta_2`` (with ``--samples N > 0`` and the sampler available): from uniform
-  samples, by :func:`fneopt.sampling.statistics.eta_1` (``sqrt(sum_k Var f_k) / ||<F>||``,
-  relative fluctuation of the force vector) and :func:`~fneopt.sampling.statistics.eta_2`
-  (``<||F_a - F_b||> / ||<F>||``, mean Euclidean distance between two samples over the norm of
-  the mean network), over the normal and tangential components of the load-bearing contacts;
-  NaN with the reason in ``sampler`` otherwise.
+The FNE review's result (Unger, Kertesz, Wolf, PRL 94, 178001, 2005; Shaebani, Unger, Kertesz,
+PRE 79, 052302, 2009): z falls as mu grows, while indeterminacy first rises (the Coulomb cone
+opens) and then falls (fewer contacts), peaking near mu ~ 0.1, and vanishes where packings are
+isostatic (mu -> 0 at low pressure; mu -> infinity with z -> d + 1).
 
-Outputs: ``OUT/eta_vs_mu_runs.csv`` (one row per packing), ``OUT/eta_vs_mu.csv`` (mean and
-standard error over seeds per mu) and ``OUT/eta_vs_mu.png``.
+Outputs (OUT): ``eta_vs_mu_runs.csv`` (one row per packing), ``eta_vs_mu.csv`` (mean and standard
+error over seeds per dim and mu), ``eta_vs_mu.png``, ``claims.txt``, ``run.json`` (command, wall
+time per stage); ``tasks/`` and ``packings/`` make reruns resume.
 
 Usage::
 
-    python studies/eta_vs_mu.py --out results/eta_vs_mu            # 2D, n = 400, 3 seeds
-    python studies/eta_vs_mu.py --quick --out /tmp/eta_quick        # CI size: seconds
-    python studies/eta_vs_mu.py --scheduler tcp://host:8786 ...     # an existing Dask cluster
+    python studies/eta_vs_mu.py --out studies/results/eta_vs_mu     # full: 2D n = 1000, 3D n = 500
+    python studies/eta_vs_mu.py --quick --out /tmp/eta_quick          # test size: about a minute
+    python studies/eta_vs_mu.py --dims 2 --mu 0,0.1,1 --seeds 1 ...   # a part of the grid
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import json
+import platform
 import sys
 import time
 import traceback
@@ -50,199 +50,196 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-MU_VALUES: tuple[float, ...] = (0.0, 0.01, 0.03, 0.1, 0.2, 0.3, 0.5, 1.0, 10.0)
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the study's own modules, beside this file
+
+from _eta_measures import eta3_from_bounds, sampler_measures  # noqa: E402
+from _eta_packings import load_or_make, make_packing, packing_key  # noqa: E402
+from _eta_report import claims, plot, summarise  # noqa: E402
+
+MU_VALUES: tuple[float, ...] = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0, 10.0)
 QUICK_MU: tuple[float, ...] = (0.0, 0.1, 1.0)
+#: grains per packing: (full, quick) per dimension
+SIZES = {2: (1000, 48), 3: (500, 24)}
+#: contacts bounded per packing for eta_3 (full, quick)
+SAMPLE = {2: (48, 12), 3: (32, 8)}
+#: target pressure (LAMMPS lj units), full and quick; the full one is low enough that z(mu = 0) - 2d < 0.05
+PRESSURE = (0.04, 0.1)
+#: sampler targets of the issue, and the step budget per packing (all chains), full and quick
+ESS, RHAT = 200.0, 1.05
+STEP_BUDGET = (6e7, 2e6)
+#: certified error of every bound, in units of <f>
+BOUND_ERROR = 1e-6
 
 
 # ============================================================================ one packing
-def run_packing(task: Mapping[str, Any]) -> dict[str, Any]:
-    """Make, check and bound one LAMMPS packing; the figures of one CSV row.
-
-    ``task`` keys: ``key``, ``mu``, ``seed``, ``dim``, ``n``, ``pressure``, ``samples``,
-    ``quick`` (quick packings start denser and compress faster).
-    """
-    from fneopt.bounds import contact_bounds
+def run_packing(task: Mapping[str, Any], packings: str | Path) -> dict[str, Any]:
+    """Check, bound and sample one packing (made, or read from ``packings``); one CSV row."""
     from fneopt.check import balanced_forces, balanced_stress, check_forces, recorded_components
-    from fneopt.errors import SolverError
     from fneopt.model import build_model
-    from fneopt.scenes.lammps_packing import lammps_packing
-    from fneopt.solve import SolverOptions
+    from fneopt.space import force_space
 
     mu, dim = float(task["mu"]), int(task["dim"])
-    fast = {"phi0": 0.80 if dim == 2 else 0.58, "erate": 1e-3} if task.get("quick") else {}
     t0 = time.perf_counter()
-    net = lammps_packing(int(task["n"]), dim, mu=mu, pressure=float(task["pressure"]), seed=int(task["seed"]), **fast)
+    net, stored = load_or_make(task, packings)
+    t1 = time.perf_counter()
     model_mu = mu if mu > 0 else None
-    # the stress of the nearest exactly balanced network: near-isostatic packings (mu = 0 above
-    # all) have a stress fixed by their geometry, which the DEM's own rounding would miss
     _, correction = balanced_forces(net, mu=model_mu)
     stress = balanced_stress(net, mu=model_mu)
     check = check_forces(net, mu=model_mu, stress=stress)
     model = build_model(net, mu=model_mu, stress=stress)
-    t1 = time.perf_counter()
-    try:
-        res = contact_bounds(model, normalisation="mean-normal", threads=1)
-    except SolverError:  # thin polytopes: Clarabel may stop at AlmostSolved at 1e-8; 1e-7 is still verified
-        res = contact_bounds(model, normalisation="mean-normal", threads=1, options=SolverOptions(tolerance=1e-7))
-    t2 = time.perf_counter()
-    table = res.table[res.table["status"] == "optimal"]
-    normal = table.xs("n", level="component")
-    mid = 0.5 * (normal["min"] + normal["max"])
-    eta_mid = ((normal["max"] - normal["min"]) / mid)[mid > 1e-9 * float(mid.mean())]
-    fn, ft = recorded_components(net)
+    space = force_space(model)
     mean_fn = check.mean_normal_force
-    outside = -np.inf
-    for k, comp in enumerate(model.component_names):
-        rows = table.xs(comp, level="component")
-        vals = (fn if comp == "n" else ft[:, k - 1])[rows.index.to_numpy()]
-        outside = max(outside, float(np.max(rows["min"].to_numpy() - vals, initial=-np.inf)),
-                      float(np.max(vals - rows["max"].to_numpy(), initial=-np.inf)))
-    row: dict[str, Any] = {  # task fields (key, mu, seed, ...) are added by the scan
-        "z": model.network.coordination(), "z_all": net.coordination(), "z_iso": net.z_iso(mu > 0),
-        "contacts": net.n_contacts, "load_bearing_contacts": model.n_contacts,
-        "rattlers": len(model.prune_report.grains), "phi": net.metadata["phi"], "pressure": net.metadata["pressure"],
+    t2 = time.perf_counter()
+    eta3, table = eta3_from_bounds(model, int(task["sample"]), int(task["seed"]), mean_fn, error=BOUND_ERROR)
+    t3 = time.perf_counter()
+    outside = _outside(model, net, table, recorded_components(net)) / mean_fn
+    sampled = sampler_measures(model, int(task["seed"]), ess=float(task["ess"]), rhat=float(task["rhat"]),
+                               step_budget=float(task["step_budget"]))
+    t4 = time.perf_counter()
+    meta = net.metadata
+    return {  # task fields (key, mu, seed, ...) are added by the scan
+        "z": space.z, "z_all": net.coordination(), "z_iso": space.z_iso, "z_minus_z_iso": space.z - space.z_iso,
+        "grains": net.n_grains, "contacts": net.n_contacts, "load_bearing_grains": space.load_bearing_grains,
+        "load_bearing_contacts": space.load_bearing_contacts, "rattlers": space.rattlers,
+        "n_w": space.n_w, "n_w_counting": space.n_w_counting, "n_w_method": space.n_w_method,
+        "implicit_zero_contacts": len(space.implicit_zero_contacts),
+        "phi": meta.get("phi"), "pressure": meta.get("pressure"), "lammps_cycles": meta.get("cycles_run"),
         "max_violation": check.max_violation, "balance_correction": correction,
-        "ensemble_distance": check.ensemble_distance, "outside": outside / mean_fn,
-        "eta_mean": res.eta_mean, "eta_n_midrange": float(eta_mid.mean()) if len(eta_mid) else float("nan"),
-        **{f"eta_{c}": v for c, v in res.eta_mean_by_component.items()},
-        "sliding_contacts": check.sliding_contacts, "lps": res.lps_solved, "bounds_residual": res.residuals.max,
-        "lammps_seconds": net.metadata["lammps_seconds"], "bounds_seconds": t2 - t1, "seconds": t2 - t0,
+        "ensemble_distance": check.ensemble_distance, "outside": outside,
+        "sliding_contacts": check.sliding_contacts, "mean_fn": mean_fn,
+        **eta3, **sampled,
+        "packing_stored": stored, "lammps_seconds": meta.get("lammps_seconds"), "setup_seconds": t2 - t1,
+        "bounds_seconds": t3 - t2, "sampling_seconds": t4 - t3, "seconds": t4 - t0,
     }
-    width = float((res.table["max"] - res.table["min"]).abs().max())
-    single_point = width <= 1e-12 * mean_fn  # an isostatic packing: one force network, nothing to sample
-    row.update(_sampling(model, int(task.get("samples", 0)), int(task["seed"]), single_point))
-    return row
 
 
-def _sampling(model: Any, samples: int, seed: int, single_point: bool) -> dict[str, Any]:
-    out: dict[str, Any] = {"eta_1": float("nan"), "eta_2": float("nan"), "sampler": "off"}
-    if samples <= 0:
-        return out
-    if single_point:
-        return {"eta_1": 0.0, "eta_2": 0.0, "sampler": "single point: every bound has zero width"}
-    try:
-        from fneopt.sampling.sampler import sample
-    except ImportError as exc:
-        out["sampler"] = f"unavailable: {exc}"
-        return out
-    try:
-        import warnings
-
-        from fneopt.sampling import statistics
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            result = sample(model, samples, seed=seed)
-        fn, ft = result.fn(), result.ft()  # force units, input contact order
-        out["eta_1"] = statistics.eta_1(fn, ft)
-        out["eta_2"] = statistics.eta_2(fn, ft, rng=np.random.default_rng(seed))
-    except Exception as exc:  # noqa: BLE001 - the sampler is optional; the study records why it failed
-        out["sampler"] = f"failed: {type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
-        return out
-    out["sampler"] = f"ok: {len(fn)} draws"
-    return out
+def _outside(model: Any, net: Any, table: pd.DataFrame, recorded: tuple[np.ndarray, np.ndarray | None]) -> float:
+    """Largest excess of a DEM force component over its bounds (force units; <= 0: every one inside)."""
+    fn, ft = recorded
+    live = table[table["status"] == "optimal"]
+    position = {int(c): k for k, c in enumerate(net.contact_id)}
+    worst = -np.inf
+    for k, comp in enumerate(model.component_names):
+        if comp not in live.index.get_level_values("component"):
+            continue
+        rows = live.xs(comp, level="component")
+        idx = np.array([position[int(c)] for c in rows.index], dtype=int)
+        vals = (fn if comp == "n" else ft.reshape(len(fn), -1)[:, k - 1])[idx]
+        worst = max(worst, float(np.max(rows["min"].to_numpy() - vals, initial=-np.inf)),
+                    float(np.max(vals - rows["max"].to_numpy(), initial=-np.inf)))
+    return worst
 
 
-# ============================================================================ scan
-def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
+def run_task(task: Mapping[str, Any], packings: str) -> dict[str, Any]:
     """:func:`run_packing`, with a failed packing (LAMMPS not converging, a solver failure) stored as
     a row with its ``error`` instead of failing the scan: such failures are deterministic, so a
     rerun would only repeat them."""
     try:
-        return {**run_packing(task), "error": ""}
+        return {**run_packing(task, packings), "error": ""}
     except Exception as exc:  # noqa: BLE001 - recorded in the row
         return {"error": f"{type(exc).__name__}: {exc}".splitlines()[0][:500],
                 "traceback": traceback.format_exc()[-2000:]}
 
 
-def make_tasks(mus: Sequence[float], seeds: Sequence[int], *, dim: int, n: int, pressure: float, samples: int,
-               quick: bool) -> list[dict[str, Any]]:
-    """One task per (mu, seed); keys name every parameter, so a changed option is a new task."""
-    tag = "q" if quick else "f"
-    return [{"key": f"d{dim}-n{n}-p{pressure:g}-mu{mu:g}-s{seed}-m{samples}-{tag}", "mu": float(mu), "seed": int(seed),
-             "dim": dim, "n": n, "pressure": pressure, "samples": samples, "quick": quick}
-            for mu in mus for seed in seeds]
+# ============================================================================ scan
+def make_tasks(mus: Sequence[float], seeds: Sequence[int], dims: Sequence[int], *, quick: bool,
+               sizes: Mapping[int, int], pressure: float) -> list[dict[str, Any]]:
+    """One task per (dim, mu, seed), slowest first (near-frictionless packings relax slowly);
+    keys name every parameter, so a changed option is a new task."""
+    q = 1 if quick else 0
+    budget = STEP_BUDGET[q]
+    tasks = []
+    for mu in sorted(mus):
+        for dim in dims:
+            for seed in seeds:
+                n, sample = int(sizes[dim]), SAMPLE[dim][q]
+                key = f"{packing_key(dim, n, pressure, mu, seed)}-K{sample}-ess{ESS:g}-b{budget:g}" + ("-q" if quick else "")
+                tasks.append({"key": key, "dim": dim, "n": n, "pressure": pressure, "mu": float(mu), "seed": int(seed),
+                              "quick": quick, "sample": sample, "ess": ESS, "rhat": RHAT, "step_budget": budget})
+    return tasks
 
 
-def summarise(runs: pd.DataFrame) -> pd.DataFrame:
-    """Mean and standard error over seeds per mu of the study's figures."""
-    ok = runs[runs.get("error", pd.Series("", index=runs.index)).fillna("") == ""]
-    cols = [c for c in ("z", "z_all", "eta_mean", "eta_n", "eta_t", "eta_t1", "eta_t2", "eta_n_midrange", "eta_1",
-                        "eta_2", "max_violation", "ensemble_distance", "outside", "phi", "pressure") if c in ok]
-    g = ok.groupby("mu")[cols]
-    mean, sem, count = g.mean(), g.sem(), g.size()
-    out = mean.add_suffix("_mean").join(sem.add_suffix("_sem")).assign(packings=count)
-    return out.reset_index()
-
-
-def plot(summary: pd.DataFrame, runs: pd.DataFrame, path: Path, title: str) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(9.0, 3.8))
-    FigureCanvasAgg(fig)
-    ax_z, ax_eta = fig.subplots(1, 2)
-    mu = summary["mu"].to_numpy()
-    for ax in (ax_z, ax_eta):
-        ax.set_xscale("symlog", linthresh=0.01)
-        ax.set_xlabel("mu")
-    ok = runs[runs.get("error", pd.Series("", index=runs.index)).fillna("") == ""]
-    ax_z.plot(ok["mu"], ok["z"], ".", color="0.7")
-    ax_z.errorbar(mu, summary["z_mean"], yerr=summary["z_sem"], fmt="o-", label="z (load-bearing)")
-    dim = int(ok["dim"].iloc[0]) if len(ok) else 2
-    ax_z.axhline(2 * dim, ls=":", color="k", lw=0.8)
-    ax_z.axhline(dim + 1, ls="--", color="k", lw=0.8)
-    ax_z.set_ylabel("z")
-    ax_z.legend(fontsize=8)
-    ax_eta.plot(ok["mu"], ok["eta_mean"], ".", color="0.7")
-    ax_eta.errorbar(mu, summary["eta_mean_mean"], yerr=summary["eta_mean_sem"], fmt="o-", label="<eta> (bounds)")
-    for name in ("eta_1", "eta_2"):
-        if f"{name}_mean" in summary and np.isfinite(summary[f"{name}_mean"]).any():
-            ax_eta.plot(mu, summary[f"{name}_mean"], "s--", ms=4, label=f"{name} (samples)")
-    ax_eta.set_ylabel("<eta>  ((max - min) / <fn>)")
-    ax_eta.legend(fontsize=8)
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
+def packing_tasks(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    keep = ("dim", "n", "pressure", "mu", "seed", "quick")
+    return [{"key": packing_key(t["dim"], t["n"], t["pressure"], t["mu"], t["seed"]), **{k: t[k] for k in keep}}
+            for t in tasks]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", default="studies/output/eta_vs_mu", help="output folder (tasks/ inside it makes reruns resume)")
-    p.add_argument("--quick", action="store_true", help="CI size: 2D, n = 48, mu in 0, 0.1, 1, one seed")
-    p.add_argument("--dim", type=int, choices=(2, 3), default=2)
-    p.add_argument("--n", type=int, default=None, help="grains per packing (default 400; quick 48)")
+    p.add_argument("--out", default="studies/output/eta_vs_mu", help="output folder (tasks/ and packings/ inside it make reruns resume)")
+    p.add_argument("--quick", action="store_true", help="test size: 2D n = 48 and 3D n = 24, mu in 0, 0.1, 1, one seed")
+    p.add_argument("--dims", default="2,3", help="comma-separated dimensions (default 2,3)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per mu (default 3; quick 1)")
-    p.add_argument("--mu", default=None, help="comma-separated friction coefficients (default the study's nine)")
-    p.add_argument("--pressure", type=float, default=0.1, help="target pressure (LAMMPS lj units)")
-    p.add_argument("--samples", type=int, default=0, help="uniform samples per packing for eta_1/eta_2 (0: off)")
+    p.add_argument("--mu", default=None, help="comma-separated friction coefficients (default 0 and 1e-3 ... 10)")
+    p.add_argument("--n2", type=int, default=None, help="disks per 2D packing (default 1000; quick 48)")
+    p.add_argument("--n3", type=int, default=None, help="spheres per 3D packing (default 500; quick 24)")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a local cluster)")
-    p.add_argument("--workers", type=int, default=2, help="local Dask workers")
+    p.add_argument("--workers", type=int, default=2, help="local Dask workers (one task each)")
     args = p.parse_args(argv)
-    mus = [float(v) for v in args.mu.split(",")] if args.mu else list(QUICK_MU if args.quick else MU_VALUES)
-    n = args.n or (48 if args.quick else 400)
+    try:
+        dims = sorted({int(v) for v in args.dims.split(",")})
+        mus = [float(v) for v in args.mu.split(",")] if args.mu else list(QUICK_MU if args.quick else MU_VALUES)
+    except ValueError as exc:
+        p.error(f"--dims/--mu: {exc}")
+    if not set(dims) <= {2, 3} or any(not np.isfinite(m) or m < 0 for m in mus):
+        p.error("--dims takes 2 and/or 3; --mu takes finite values >= 0")
+    q = 1 if args.quick else 0
+    sizes = {2: args.n2 or SIZES[2][q], 3: args.n3 or SIZES[3][q]}
     seeds = range(1, 1 + (args.seeds or (1 if args.quick else 3)))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    tasks = make_tasks(mus, seeds, dim=args.dim, n=n, pressure=args.pressure, samples=args.samples, quick=args.quick)
-    start = time.perf_counter()
+    tasks = make_tasks(mus, seeds, dims, quick=args.quick, sizes=sizes, pressure=PRESSURE[q])
     from fneopt.scan import run_scan
 
-    runs = run_scan(tasks, run_task, out, scheduler=args.scheduler, n_workers=args.workers, threads_per_worker=1,
-                    progress=True)
-    failed = runs[runs.get("error", pd.Series("", index=runs.index)).fillna("") != ""] if "error" in runs else runs.iloc[:0]
+    packings = out / "packings"
+    start = time.perf_counter()
+    run_scan(packing_tasks(tasks), functools.partial(make_packing, folder=str(packings)), packings,
+             scheduler=args.scheduler, n_workers=args.workers, threads_per_worker=1, progress=True)
+    made = time.perf_counter()
+    runs = run_scan(tasks, functools.partial(run_task, packings=str(packings)), out, scheduler=args.scheduler,
+                    n_workers=args.workers, threads_per_worker=1, progress=True)
+    done = time.perf_counter()
+    failed = runs[runs["error"].fillna("") != ""] if "error" in runs else runs.iloc[:0]
     runs.drop(columns=[c for c in ("traceback",) if c in runs]).to_csv(out / "eta_vs_mu_runs.csv", index=False)
     summary = summarise(runs)
     summary.to_csv(out / "eta_vs_mu.csv", index=False)
-    plot(summary, runs, out / "eta_vs_mu.png",
-         f"LAMMPS {args.dim}D packings, n = {n}, p = {args.pressure:g}, {len(seeds)} seed(s) per mu")
-    print(summary[["mu", "packings", "z_mean", "eta_mean_mean", "max_violation_mean", "outside_mean"]].to_string(
-        index=False, float_format=lambda v: f"{v:.4g}"))
-    print(f"{len(runs)} packings ({len(failed)} failed) in {time.perf_counter() - start:.1f} s; wrote "
-          f"{out / 'eta_vs_mu.csv'}, {out / 'eta_vs_mu_runs.csv'}, {out / 'eta_vs_mu.png'}")
+    plot(summary, runs, out / "eta_vs_mu.png", pressure=PRESSURE[q], sizes=sizes, seeds=len(seeds))
+    text = claims(summary, runs)
+    (out / "claims.txt").write_text(text, encoding="utf-8")
+    _write_run_info(out, argv, made - start, done - made, runs)
+    cols = [c for c in ("dim", "mu", "packings", "z_mean", "eta3_all_mean", "eta_1_mean", "eta_2_mean",
+                        "sampler_ok_mean") if c in summary]
+    print(summary[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    print(text)
+    print(f"{len(runs)} packings ({len(failed)} failed): packings {made - start:.1f} s, analysis {done - made:.1f} s; "
+          f"wrote {out / 'eta_vs_mu.csv'}, {out / 'eta_vs_mu_runs.csv'}, {out / 'eta_vs_mu.png'}, {out / 'claims.txt'}")
     for _, row in failed.iterrows():
         print(f"  failed {row['key']}: {row['error']}", file=sys.stderr)
     return 1 if len(failed) else 0
+
+
+def _write_run_info(out: Path, argv: Sequence[str] | None, packing_s: float, analysis_s: float,
+                    runs: pd.DataFrame) -> None:
+    """``run.json``: this invocation's command and wall times, beside every earlier invocation's."""
+    path = out / "run.json"
+    history = json.loads(path.read_text(encoding="utf-8")).get("runs", []) if path.exists() else []
+    task_seconds = pd.to_numeric(runs.get("seconds"), errors="coerce")
+    history.append({
+        "command": "python studies/eta_vs_mu.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": f"{platform.machine()}, {_cores()} cores",
+        "packing_stage_seconds": round(packing_s, 1), "analysis_stage_seconds": round(analysis_s, 1),
+        "packings": int(len(runs)),
+        "lammps_seconds_sum": float(np.nansum(pd.to_numeric(runs.get("lammps_seconds"), errors="coerce"))),
+        "task_seconds_sum": float(np.nansum(task_seconds)) if task_seconds is not None else None,
+    })
+    path.write_text(json.dumps({"runs": history}, indent=1) + "\n", encoding="utf-8")
+
+
+def _cores() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 if __name__ == "__main__":

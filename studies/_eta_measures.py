@@ -1,0 +1,111 @@
+"""The three indeterminacy measures of one packing's force network ensemble, with their accuracy.
+
+- ``eta_3`` (bounds): the mean over contacts of ``(max - min) / <f_n>`` for every force component,
+  from certified bounds (each end within ``error`` <f> of the exact optimum) of a random sample
+  of ``K`` load-bearing contacts; the mean has a 95% t interval with the finite-population
+  correction (:func:`fneopt.sweep.sampled.mean_interval`); ``<f_n>`` is the mean normal force
+  of the DEM's balanced network (a constant of the packing, so the interval is exact for the
+  sample mean). Given by component: ``n``, ``t`` (the tangential components: one in 2D, two in 3D,
+  averaged per contact) and ``all`` (every component of a contact, averaged per contact).
+- ``eta_1``, ``eta_2`` (uniform samples, :mod:`fneopt.sampling.statistics`):
+  ``eta_1 = sqrt(sum_k Var f_k) / ||<F>||`` and ``eta_2 = <||F_a - F_b||> / ||<F>||`` over every
+  component of the load-bearing contacts, from hit-and-run chains run until every variable has a
+  bulk ESS of at least ``ess`` and an R-hat below ``rhat`` (or a step budget is spent: the row
+  says which criterion failed).
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+
+#: confidence level of the sampled eta_3 interval (that of :mod:`fneopt.sweep.sampled`)
+LEVEL = 0.95
+
+
+def eta3_from_bounds(model: Any, sample: int, seed: int, mean_fn: float, *, error: float = 1e-6
+                     ) -> tuple[dict[str, Any], Any]:
+    """Certified bounds of ``sample`` random load-bearing contacts and the eta_3 they give.
+
+    ``mean_fn`` is the normalisation <f_n> (force units). The draw is
+    :func:`fneopt.sweep.sampled.sampled_eta`'s (a prefix of one random permutation of the
+    contacts, from ``seed``), so the same seed bounds the same contacts.
+    """
+    from fneopt.sweep.sampled import mean_interval, sampled_eta
+
+    population = model.n_contacts
+    k = min(int(sample), population)
+    result = sampled_eta(model, k, seed, error=error, workers=1, normalisation="mean-normal")
+    bounds = result.bounds
+    table = bounds.table[bounds.table["status"] == "optimal"]
+    spread = (table["max"] - table["min"]) / mean_fn
+    comp = table.index.get_level_values("component")
+    out: dict[str, Any] = {}
+    for name, rows in (("n", comp == "n"), ("t", comp != "n"), ("all", np.ones(len(table), bool))):
+        per_contact = spread[rows].groupby(level="contact").mean().to_numpy()
+        estimate, half = mean_interval(per_contact, population) if len(per_contact) else (np.nan, np.nan)
+        out[f"eta3_{name}"], out[f"eta3_{name}_ci"] = estimate, half
+    normal = table[comp == "n"]
+    mid = 0.5 * (normal["min"] + normal["max"])
+    live = mid > 1e-9 * mean_fn
+    out["eta3_n_midrange"] = float(((normal["max"] - normal["min"])[live] / mid[live]).mean()) if live.any() else np.nan
+    out.update({
+        "eta3_sampled_contacts": int(result.sampled), "eta3_population": int(population),
+        "eta3_status": bounds.status, "eta3_error": bounds.error,
+        "eta3_worst_width": bounds.worst_width / bounds.mean_force,
+        "eta3_residual": bounds.residuals.max, "eta3_solves": int(sum(bounds.n_solves.values())),
+        "eta3_seconds": bounds.seconds,
+    })
+    return out, bounds.table
+
+
+def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, step_budget: float,
+                     chains: int = 4) -> dict[str, Any]:
+    """eta_1 and eta_2 from chains run to ``ess`` / ``rhat`` within ``step_budget`` steps (all chains).
+
+    The budget caps the run deterministically (steps, not seconds): a rerun on a slower machine
+    gives the same draws. Returns the measures, the smallest bulk ESS and largest R-hat over every
+    force variable, the ESS / R-hat of the eta_1 statistic's own trace, and ``sampler_ok``.
+    """
+    from fneopt.errors import FneoptError
+    from fneopt.polytope import reduce
+    from fneopt.sampling import statistics
+    from fneopt.sampling.diagnostics import ess_bulk_and_rhat
+    from fneopt.sampling.sampler import sample
+
+    out: dict[str, Any] = {"eta_1": np.nan, "eta_2": np.nan, "sampler_min_ess": np.nan, "sampler_max_rhat": np.nan,
+                           "eta_1_trace_ess": np.nan, "eta_1_trace_rhat": np.nan, "sampler_draws": 0,
+                           "sampler_steps": 0, "sampler_dim": 0, "sampler_seconds": 0.0, "sampler_ok": False,
+                           "sampler": ""}
+    try:
+        poly = reduce(model)
+        if poly.dim == 0:
+            out.update(eta_1=0.0, eta_2=0.0, sampler_ok=True, sampler="single point: the ensemble is one network")
+            return out
+        max_samples = max(int(step_budget // poly.dim), 4 * int(ess))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = sample(model, seed=seed, chains=chains, ess=ess, rhat_limit=rhat, max_samples=max_samples,
+                         reduced=poly, warn=False)
+    except FneoptError as exc:
+        out["sampler"] = f"failed: {type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
+        return out
+    fn, ft = res.fn(), res.ft()
+    diag = res.diagnostics
+    comps = fn if ft is None else np.concatenate([fn, ft.reshape(ft.shape[0], -1)], axis=1)
+    trace = np.sum((comps - comps.mean(axis=0)) ** 2, axis=1)
+    per_chain = np.stack([trace[res.chain == c][:np.min(np.bincount(res.chain))] for c in range(res.n_chains)])
+    t_ess, t_rhat = ess_bulk_and_rhat(per_chain[:, :, None])
+    failed = [f"min ESS {diag.min_ess:.0f} < {ess:g}"] if not diag.min_ess >= ess else []
+    failed += [f"max R-hat {diag.max_rhat:.3f} >= {rhat:g}"] if not diag.max_rhat < rhat else []
+    out.update({
+        "eta_1": statistics.eta_1(fn, ft), "eta_2": statistics.eta_2(fn, ft, rng=np.random.default_rng(seed)),
+        "sampler_min_ess": diag.min_ess, "sampler_max_rhat": diag.max_rhat,
+        "eta_1_trace_ess": float(t_ess[0]), "eta_1_trace_rhat": float(t_rhat[0]), "sampler_draws": int(len(fn)),
+        "sampler_steps": int(res.steps) * res.n_chains, "sampler_dim": int(poly.dim), "sampler_seconds": res.seconds,
+        "sampler_ok": not failed,
+        "sampler": "ok" if not failed else "step budget spent: " + "; ".join(failed),
+    })
+    return out
