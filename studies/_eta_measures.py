@@ -40,7 +40,8 @@ def eta3_from_bounds(model: Any, sample: int, seed: int, mean_fn: float, *, erro
     result = sampled_eta(model, k, seed, error=error, workers=1, normalisation="mean-normal")
     bounds = result.bounds
     table = bounds.table[bounds.table["status"] == "optimal"]
-    spread = (table["max"] - table["min"]) / mean_fn
+    # max - min of a one-network (isostatic) contact is rounding noise of either sign: clip at 0
+    spread = ((table["max"] - table["min"]) / mean_fn).clip(lower=0.0)
     comp = table.index.get_level_values("component")
     out: dict[str, Any] = {}
     for name, rows in (("n", comp == "n"), ("t", comp != "n"), ("all", np.ones(len(table), bool))):
@@ -84,11 +85,11 @@ def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, step_bud
         if poly.dim == 0:
             out.update(eta_1=0.0, eta_2=0.0, sampler_ok=True, sampler="single point: the ensemble is one network")
             return out
-        max_samples = max(int(step_budget // poly.dim), 4 * int(ess))
+        max_samples = max(int(step_budget // poly.dim), 2 * chains)  # the budget binds, whatever ess asks
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = sample(model, seed=seed, chains=chains, ess=ess, rhat_limit=rhat, max_samples=max_samples,
-                         reduced=poly, warn=False)
+                         reduced=poly, warn=False, threads=1)
     except FneoptError as exc:
         out["sampler"] = f"failed: {type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
         return out

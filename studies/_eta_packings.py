@@ -9,14 +9,18 @@ loses at most the packings in flight.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 #: LAMMPS settings of the study's packings (see :func:`fneopt.scenes.lammps_packing.lammps_packing`):
 #: frictionless packings creep towards jamming in many compress/relax cycles, so allow many
-CYCLES = 300
+CYCLES = 150
 TIMEOUT = 3600.0
+#: the pressure window of the second try when the first one's compress/relax cycles kept jumping
+#: across [0.2, 1.5] x pressure (the library default)
+RETRY_WINDOW = {"accept": 0.1, "upper": 2.5}
 #: start closer to jamming than the library default (the gas phase is not what we study)
 PHI0 = {2: 0.75, 3: 0.55}
 
@@ -39,18 +43,31 @@ def load_or_make(task: Mapping[str, Any], folder: str | Path):
     """
     from fneopt.io import load_network
     from fneopt.io.json_format import write_json
-    from fneopt.scenes.lammps_packing import lammps_packing
+    from fneopt.scenes.lammps_packing import LammpsError, lammps_packing
 
     path = packing_path(folder, task)
+    failed = path.with_name(path.stem + ".failed.json")
     if path.exists():
         return load_network(path), True
+    if failed.exists():  # LAMMPS runs are deterministic: a failed packing would only fail again
+        raise LammpsError(json.loads(failed.read_text(encoding="utf-8"))["error"] + f" (stored in {failed.name})")
     dim = int(task["dim"])
     # a few dozen grains jump across a narrow pressure window: quick packings accept a wide one
     extra: dict[str, Any] = ({"phi0": 0.80 if dim == 2 else 0.58, "erate": 1e-3, "accept": 0.05, "upper": 5.0}
                              if task.get("quick") else {"phi0": PHI0[dim]})
-    net = lammps_packing(int(task["n"]), dim, mu=float(task["mu"]), pressure=float(task["pressure"]),
-                         seed=int(task["seed"]), cycles=CYCLES, timeout=TIMEOUT, **extra)
+    args = dict(mu=float(task["mu"]), pressure=float(task["pressure"]), seed=int(task["seed"]), timeout=TIMEOUT)
     path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        try:
+            net = lammps_packing(int(task["n"]), dim, cycles=CYCLES, **args, **extra)
+        except LammpsError as exc:
+            if "made no packing at rest" not in str(exc):
+                raise
+            # near jamming one compress/relax step can jump across the window: once more, wider
+            net = lammps_packing(int(task["n"]), dim, cycles=CYCLES, **args, **{**extra, **RETRY_WINDOW})
+    except LammpsError as exc:
+        failed.write_text(json.dumps({"error": str(exc)}) + "\n", encoding="utf-8")
+        raise
     tmp = path.with_name(path.name + ".part")
     write_json(net, tmp)
     tmp.replace(path)  # a killed run never leaves a half-written packing behind
@@ -58,9 +75,15 @@ def load_or_make(task: Mapping[str, Any], folder: str | Path):
 
 
 def make_packing(task: Mapping[str, Any], folder: str | Path) -> dict[str, Any]:
-    """The packing stage's task: make (or find) the packing in ``folder``; its LAMMPS figures."""
-    net, stored = load_or_make(task, folder)
+    """The packing stage's task: make (or find) the packing in ``folder``; its LAMMPS figures, or the
+    error of a packing LAMMPS could not make (the analysis stage then records it in that row)."""
+    from fneopt.scenes.lammps_packing import LammpsError
+
+    try:
+        net, stored = load_or_make(task, folder)
+    except LammpsError as exc:
+        return {"error": str(exc)}
     meta = net.metadata
-    return {"stored": stored, "phi": meta.get("phi"), "pressure": meta.get("pressure"),
+    return {"error": "", "stored": stored, "phi": meta.get("phi"), "pressure": meta.get("pressure"),
             "cycles_run": meta.get("cycles_run"), "lammps_seconds": meta.get("lammps_seconds"),
             "z_all": net.coordination(), "contacts": net.n_contacts}

@@ -66,7 +66,7 @@ SAMPLE = {2: (48, 12), 3: (32, 8)}
 PRESSURE = (0.04, 0.1)
 #: sampler targets of the issue, and the step budget per packing (all chains), full and quick
 ESS, RHAT = 200.0, 1.05
-STEP_BUDGET = (6e7, 2e6)
+STEP_BUDGET = (2e6, 2e6)
 #: certified error of every bound, in units of <f>
 BOUND_ERROR = 1e-6
 
@@ -78,7 +78,7 @@ def run_packing(task: Mapping[str, Any], packings: str | Path) -> dict[str, Any]
     from fneopt.model import build_model
     from fneopt.space import force_space
 
-    mu, dim = float(task["mu"]), int(task["dim"])
+    mu = float(task["mu"])
     t0 = time.perf_counter()
     net, stored = load_or_make(task, packings)
     t1 = time.perf_counter()
@@ -167,7 +167,8 @@ def packing_tasks(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", default="studies/output/eta_vs_mu", help="output folder (tasks/ and packings/ inside it make reruns resume)")
+    p.add_argument("--out", default="studies/output/eta_vs_mu",
+                   help="output folder (tasks/ and packings/ inside it make reruns resume)")
     p.add_argument("--quick", action="store_true", help="test size: 2D n = 48 and 3D n = 24, mu in 0, 0.1, 1, one seed")
     p.add_argument("--dims", default="2,3", help="comma-separated dimensions (default 2,3)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per mu (default 3; quick 1)")
@@ -194,7 +195,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     packings = out / "packings"
     start = time.perf_counter()
-    run_scan(packing_tasks(tasks), functools.partial(make_packing, folder=str(packings)), packings,
+    run_scan(packing_tasks(tasks), functools.partial(make_packing, folder=str(packings)), packings / "stage",
              scheduler=args.scheduler, n_workers=args.workers, threads_per_worker=1, progress=True)
     made = time.perf_counter()
     runs = run_scan(tasks, functools.partial(run_task, packings=str(packings)), out, scheduler=args.scheduler,

@@ -555,7 +555,8 @@ def test_isostatic_frictionless_packing_needs_the_balanced_stress(tmp_path, caps
 
 @needs_lammps
 def test_eta_vs_mu_quick_study(tmp_path):
-    """The study regenerates its CSVs and figure with one command, and resumes from its task files."""
+    """The study regenerates its CSVs, figure and claims with one command (2D and 3D), every eta_3 is
+    backed by certified bounds, and a rerun resumes: no task or packing is redone."""
     import pandas as pd
 
     script = Path(__file__).resolve().parents[1] / "studies" / "eta_vs_mu.py"
@@ -564,12 +565,30 @@ def test_eta_vs_mu_quick_study(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     summary = pd.read_csv(tmp_path / "eta_vs_mu.csv")
     runs = pd.read_csv(tmp_path / "eta_vs_mu_runs.csv")
-    assert list(summary["mu"]) == [0.0, 0.1, 1.0] and (summary["packings"] == 1).all()
+    assert sorted(zip(summary["dim"], summary["mu"])) == [(d, m) for d in (2, 3) for m in (0.0, 0.1, 1.0)]
+    assert (summary["packings"] == 1).all() and runs["error"].isna().all()
     assert (runs["max_violation"] < DEM_VIOLATION).all() and (runs["ensemble_distance"] < ENSEMBLE_DISTANCE).all()
     assert (runs["outside"] <= runs["ensemble_distance"] + BOUNDS_SLACK).all()
-    assert runs.loc[runs["mu"] == 0, "eta_mean"].iloc[0] < 1e-6 < runs.loc[runs["mu"] == 0.1, "eta_mean"].iloc[0]
+    assert (runs["eta3_status"] == "certified").all() and (runs["eta3_worst_width"] <= 1e-6).all()
+    assert (runs["eta3_all_ci"] >= 0).all() and (runs["eta3_sampled_contacts"] <= runs["load_bearing_contacts"]).all()
+    for dim in (2, 3):
+        rows = runs[runs["dim"] == dim].set_index("mu")
+        assert rows.loc[0.0, "eta3_all"] < 1e-6 < rows.loc[0.1, "eta3_all"]
+        assert rows.loc[0.1, "z"] < rows.loc[0.0, "z"] and rows.loc[0.0, "z_iso"] == 2 * dim
+    # where the ensemble is one network, every measure is 0; elsewhere the chains met the targets
+    single = runs["n_w"] == 0
+    assert (runs.loc[single, ["eta_1", "eta_2"]] == 0).all().all()
+    assert (runs.loc[~single, "sampler_min_ess"] >= 200).all() and (runs.loc[~single, "sampler_max_rhat"] < 1.05).all()
+    assert runs["sampler_ok"].all()
+    claims = (tmp_path / "claims.txt").read_text()
+    assert claims.count("## ") == 2 and "eta3_all peaks" in claims and "rigid-grain limit" in claims
     assert (tmp_path / "eta_vs_mu.png").stat().st_size > 1000
     stamps = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "tasks").glob("*.json")}
-    assert len(stamps) == 3
+    packings = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "packings").glob("*.json")}
+    assert len(stamps) == 6 and len(packings) == 6
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0 and {p.name: p.stat().st_mtime_ns for p in (tmp_path / "tasks").glob("*.json")} == stamps
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "tasks").glob("*.json")} == stamps
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "packings").glob("*.json")} == packings
+    history = json.loads((tmp_path / "run.json").read_text())["runs"]
+    assert len(history) == 2 and history[1]["analysis_stage_seconds"] < history[0]["analysis_stage_seconds"]

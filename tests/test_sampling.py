@@ -374,16 +374,24 @@ def test_eta_vs_mu_study_uses_the_library_measures():
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "studies" / "eta_vs_mu.py"
-    spec = importlib.util.spec_from_file_location("eta_vs_mu_study", path)
+    from fneopt.polytope import reduce
+
+    path = Path(__file__).resolve().parents[1] / "studies" / "_eta_measures.py"
+    spec = importlib.util.spec_from_file_location("eta_measures_study", path)
     study = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(study)
     model = build_model(triangular(4), mu=0.3)
-    row = study._sampling(model, 400, 5, False)
-    res = quiet_sample(model, 400, seed=5)
-    assert row["sampler"] == "ok: 400 draws"
+    row = study.sampler_measures(model, 5, ess=100, rhat=1.05, step_budget=2e5)
+    poly = reduce(model)
+    res = sample(model, seed=5, chains=4, ess=100, rhat_limit=1.05, max_samples=max(int(2e5 // poly.dim), 400),
+                 reduced=poly, warn=False, threads=1)
+    assert row["sampler"] == "ok" and row["sampler_ok"]
+    assert row["sampler_min_ess"] == pytest.approx(res.diagnostics.min_ess) and row["sampler_min_ess"] >= 100
     assert row["eta_1"] == pytest.approx(st.eta_1(res.fn(), res.ft()), rel=1e-12)
     assert row["eta_2"] == pytest.approx(st.eta_2(res.fn(), res.ft(), rng=np.random.default_rng(5)), rel=1e-12)
+    # a budget too small for the targets: the row keeps the values and says which target failed
+    short = study.sampler_measures(model, 5, ess=1e6, rhat=1.0001, step_budget=2e4)
+    assert not short["sampler_ok"] and "min ESS" in short["sampler"] and np.isfinite(short["eta_1"])
 
 
 @pytest.mark.parametrize("tau", [0.0, 0.2])
