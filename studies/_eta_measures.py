@@ -80,19 +80,25 @@ def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, step_bud
                            "eta_1_trace_ess": np.nan, "eta_1_trace_rhat": np.nan, "sampler_draws": 0,
                            "sampler_steps": 0, "sampler_dim": 0, "sampler_seconds": 0.0, "sampler_ok": False,
                            "sampler": ""}
-    try:
-        poly = reduce(model)
-        if poly.dim == 0:
-            out.update(eta_1=0.0, eta_2=0.0, sampler_ok=True, sampler="single point: the ensemble is one network")
-            return out
-        max_samples = max(int(step_budget // poly.dim), 2 * chains)  # the budget binds, whatever ess asks
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            res = sample(model, seed=seed, chains=chains, ess=ess, rhat_limit=rhat, max_samples=max_samples,
-                         reduced=poly, warn=False, threads=1)
-    except FneoptError as exc:
-        out["sampler"] = f"failed: {type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
-        return out
+    first_error = ""
+    for solver in ("auto", "clarabel"):  # HiGHS can fail on the thin slabs of mu ~ 1e-3: then Clarabel
+        try:
+            poly = reduce(model, solver)
+            if poly.dim == 0:
+                out.update(eta_1=0.0, eta_2=0.0, sampler_ok=True, sampler="single point: the ensemble is one network")
+                return out
+            max_samples = max(int(step_budget // poly.dim), 2 * chains)  # the budget binds, whatever ess asks
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = sample(model, seed=seed, chains=chains, ess=ess, rhat_limit=rhat, max_samples=max_samples,
+                             reduced=poly, warn=False, threads=1, solver=solver)
+            break
+        except FneoptError as exc:
+            error = f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
+            if solver == "clarabel":
+                out["sampler"] = f"failed: {first_error}; with clarabel: {error}"
+                return out
+            first_error = error
     fn, ft = res.fn(), res.ft()
     diag = res.diagnostics
     comps = fn if ft is None else np.concatenate([fn, ft.reshape(ft.shape[0], -1)], axis=1)
@@ -107,6 +113,7 @@ def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, step_bud
         "eta_1_trace_ess": float(t_ess[0]), "eta_1_trace_rhat": float(t_rhat[0]), "sampler_draws": int(len(fn)),
         "sampler_steps": int(res.steps) * res.n_chains, "sampler_dim": int(poly.dim), "sampler_seconds": res.seconds,
         "sampler_ok": not failed,
-        "sampler": "ok" if not failed else "step budget spent: " + "; ".join(failed),
+        "sampler": ("ok" if not failed else "step budget spent: " + "; ".join(failed))
+                   + (f" (hull and centre by clarabel after: {first_error})" if first_error else ""),
     })
     return out

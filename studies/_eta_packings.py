@@ -72,18 +72,3 @@ def load_or_make(task: Mapping[str, Any], folder: str | Path):
     write_json(net, tmp)
     tmp.replace(path)  # a killed run never leaves a half-written packing behind
     return net, False
-
-
-def make_packing(task: Mapping[str, Any], folder: str | Path) -> dict[str, Any]:
-    """The packing stage's task: make (or find) the packing in ``folder``; its LAMMPS figures, or the
-    error of a packing LAMMPS could not make (the analysis stage then records it in that row)."""
-    from fneopt.scenes.lammps_packing import LammpsError
-
-    try:
-        net, stored = load_or_make(task, folder)
-    except LammpsError as exc:
-        return {"error": str(exc)}
-    meta = net.metadata
-    return {"error": "", "stored": stored, "phi": meta.get("phi"), "pressure": meta.get("pressure"),
-            "cycles_run": meta.get("cycles_run"), "lammps_seconds": meta.get("lammps_seconds"),
-            "z_all": net.coordination(), "contacts": net.n_contacts}

@@ -94,7 +94,8 @@ def plot(summary: pd.DataFrame, runs: pd.DataFrame, path: Path, *, pressure: flo
             ax.set_xticks(ticks, ["0", "1e-3", "0.01", "0.1", "1", "10"])
             ax.set_xlabel("friction coefficient mu  (mu = 0 at the left edge)")
             ax.legend(fontsize=7)
-        ax_eta.set_ylabel("indeterminacy (hollow: chains short of ESS 200 / R-hat 1.05)", fontsize=8)
+        ax_eta.set_ylabel("eta_3: / <f_n>;  eta_1, eta_2: / ||<F>||\n(hollow: chains short of ESS 200 / R-hat 1.05)",
+                          fontsize=8)
         ax_eta.set_title(f"{dim}D, N = {sizes[dim]}: indeterminacy", fontsize=9)
         ax_z.set_ylabel("contact number z")
         ax_z.set_title(f"{dim}D, N = {sizes[dim]}: contact number", fontsize=9)

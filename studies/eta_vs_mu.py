@@ -24,8 +24,8 @@ opens) and then falls (fewer contacts), peaking near mu ~ 0.1, and vanishes wher
 isostatic (mu -> 0 at low pressure; mu -> infinity with z -> d + 1).
 
 Outputs (OUT): ``eta_vs_mu_runs.csv`` (one row per packing), ``eta_vs_mu.csv`` (mean and standard
-error over seeds per dim and mu), ``eta_vs_mu.png``, ``claims.txt``, ``run.json`` (command, wall
-time per stage); ``tasks/`` and ``packings/`` make reruns resume.
+error over seeds per dim and mu), ``eta_vs_mu.png``, ``claims.txt``, ``run.json`` (command and wall
+time of every invocation); ``tasks/`` and ``packings/`` make reruns resume.
 
 Usage::
 
@@ -53,7 +53,7 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the study's own modules, beside this file
 
 from _eta_measures import eta3_from_bounds, sampler_measures  # noqa: E402
-from _eta_packings import load_or_make, make_packing, packing_key  # noqa: E402
+from _eta_packings import load_or_make, packing_key  # noqa: E402
 from _eta_report import claims, plot, summarise  # noqa: E402
 
 MU_VALUES: tuple[float, ...] = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0, 10.0)
@@ -144,14 +144,15 @@ def run_task(task: Mapping[str, Any], packings: str) -> dict[str, Any]:
 # ============================================================================ scan
 def make_tasks(mus: Sequence[float], seeds: Sequence[int], dims: Sequence[int], *, quick: bool,
                sizes: Mapping[int, int], pressure: float) -> list[dict[str, Any]]:
-    """One task per (dim, mu, seed), slowest first (near-frictionless packings relax slowly);
-    keys name every parameter, so a changed option is a new task."""
+    """One task per (dim, mu, seed): seed by seed (a run stopped early has covered the whole grid
+    with its first seeds), slowest first within a seed (near-frictionless packings relax slowly).
+    Keys name every parameter, so a changed option is a new task."""
     q = 1 if quick else 0
     budget = STEP_BUDGET[q]
     tasks = []
-    for mu in sorted(mus):
-        for dim in dims:
-            for seed in seeds:
+    for seed in seeds:
+        for mu in sorted(mus):
+            for dim in dims:
                 n, sample = int(sizes[dim]), SAMPLE[dim][q]
                 key = f"{packing_key(dim, n, pressure, mu, seed)}-K{sample}-ess{ESS:g}-b{budget:g}" + ("-q" if quick else "")
                 tasks.append({"key": key, "dim": dim, "n": n, "pressure": pressure, "mu": float(mu), "seed": int(seed),
@@ -159,10 +160,21 @@ def make_tasks(mus: Sequence[float], seeds: Sequence[int], dims: Sequence[int], 
     return tasks
 
 
-def packing_tasks(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    keep = ("dim", "n", "pressure", "mu", "seed", "quick")
-    return [{"key": packing_key(t["dim"], t["n"], t["pressure"], t["mu"], t["seed"]), **{k: t[k] for k in keep}}
-            for t in tasks]
+def stored_runs(tasks: Sequence[Mapping[str, Any]], out: Path) -> tuple[pd.DataFrame, list[str]]:
+    """The rows of the tasks finished so far in ``out`` (as :func:`fneopt.scan.run_scan` returns
+    them), and the keys of those not run yet."""
+    from fneopt.scan import load_records
+
+    records = load_records(out)
+    done = [dict(t) for t in tasks if t["key"] in records and records[t["key"]].get("task") == dict(t)]
+    rows = []
+    for task in done:
+        row = dict(task)
+        for name, value in records[task["key"]]["result"].items():
+            row[f"{name}_result" if name in task else name] = value
+        rows.append(row)
+    missing = [t["key"] for t in tasks if t not in done]
+    return pd.DataFrame(rows), missing
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -177,6 +189,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--n3", type=int, default=None, help="spheres per 3D packing (default 500; quick 24)")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a local cluster)")
     p.add_argument("--workers", type=int, default=2, help="local Dask workers (one task each)")
+    p.add_argument("--report-only", action="store_true",
+                   help="write the CSVs, figure and claims from the tasks finished so far; run nothing")
     args = p.parse_args(argv)
     try:
         dims = sorted({int(v) for v in args.dims.split(",")})
@@ -195,11 +209,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     packings = out / "packings"
     start = time.perf_counter()
-    run_scan(packing_tasks(tasks), functools.partial(make_packing, folder=str(packings)), packings / "stage",
-             scheduler=args.scheduler, n_workers=args.workers, threads_per_worker=1, progress=True)
-    made = time.perf_counter()
-    runs = run_scan(tasks, functools.partial(run_task, packings=str(packings)), out, scheduler=args.scheduler,
-                    n_workers=args.workers, threads_per_worker=1, progress=True)
+    missing: list[str] = []
+    if args.report_only:
+        runs, missing = stored_runs(tasks, out)
+        if runs.empty:
+            print(f"no finished tasks in {out / 'tasks'}", file=sys.stderr)
+            return 1
+    else:  # each task makes (or reads) its packing, then analyses it: results land as packings do
+        runs = run_scan(tasks, functools.partial(run_task, packings=str(packings)), out, scheduler=args.scheduler,
+                        n_workers=args.workers, threads_per_worker=1, progress=True)
     done = time.perf_counter()
     failed = runs[runs["error"].fillna("") != ""] if "error" in runs else runs.iloc[:0]
     runs.drop(columns=[c for c in ("traceback",) if c in runs]).to_csv(out / "eta_vs_mu_runs.csv", index=False)
@@ -207,21 +225,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary.to_csv(out / "eta_vs_mu.csv", index=False)
     plot(summary, runs, out / "eta_vs_mu.png", pressure=PRESSURE[q], sizes=sizes, seeds=len(seeds))
     text = claims(summary, runs)
+    if missing:
+        text += (f"\nPARTIAL: {len(missing)} of {len(tasks)} packings not run yet (rerun without --report-only "
+                 f"to finish them): {', '.join(missing)}\n")
     (out / "claims.txt").write_text(text, encoding="utf-8")
-    _write_run_info(out, argv, made - start, done - made, runs)
+    if not args.report_only:
+        _write_run_info(out, argv, done - start, runs)
     cols = [c for c in ("dim", "mu", "packings", "z_mean", "eta3_all_mean", "eta_1_mean", "eta_2_mean",
                         "sampler_ok_mean") if c in summary]
     print(summary[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     print(text)
-    print(f"{len(runs)} packings ({len(failed)} failed): packings {made - start:.1f} s, analysis {done - made:.1f} s; "
+    print(f"{len(runs)} packings ({len(failed)} failed, {len(missing)} not run yet) in {done - start:.1f} s; "
           f"wrote {out / 'eta_vs_mu.csv'}, {out / 'eta_vs_mu_runs.csv'}, {out / 'eta_vs_mu.png'}, {out / 'claims.txt'}")
     for _, row in failed.iterrows():
         print(f"  failed {row['key']}: {row['error']}", file=sys.stderr)
     return 1 if len(failed) else 0
 
 
-def _write_run_info(out: Path, argv: Sequence[str] | None, packing_s: float, analysis_s: float,
-                    runs: pd.DataFrame) -> None:
+def _write_run_info(out: Path, argv: Sequence[str] | None, wall: float, runs: pd.DataFrame) -> None:
     """``run.json``: this invocation's command and wall times, beside every earlier invocation's."""
     path = out / "run.json"
     history = json.loads(path.read_text(encoding="utf-8")).get("runs", []) if path.exists() else []
@@ -229,7 +250,7 @@ def _write_run_info(out: Path, argv: Sequence[str] | None, packing_s: float, ana
     history.append({
         "command": "python studies/eta_vs_mu.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": f"{platform.machine()}, {_cores()} cores",
-        "packing_stage_seconds": round(packing_s, 1), "analysis_stage_seconds": round(analysis_s, 1),
+        "wall_seconds": round(wall, 1),
         "packings": int(len(runs)),
         "lammps_seconds_sum": float(np.nansum(pd.to_numeric(runs.get("lammps_seconds"), errors="coerce"))),
         "task_seconds_sum": float(np.nansum(task_seconds)) if task_seconds is not None else None,

@@ -591,4 +591,4 @@ def test_eta_vs_mu_quick_study(tmp_path):
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "tasks").glob("*.json")} == stamps
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "packings").glob("*.json")} == packings
     history = json.loads((tmp_path / "run.json").read_text())["runs"]
-    assert len(history) == 2 and history[1]["analysis_stage_seconds"] < history[0]["analysis_stage_seconds"]
+    assert len(history) == 2 and history[1]["wall_seconds"] < history[0]["wall_seconds"]
