@@ -149,11 +149,17 @@ def _check_tasks(tasks: Sequence[Mapping]) -> list[dict[str, Any]]:
 @contextmanager
 def dask_client(scheduler: str | None, n_workers: int, threads_per_worker: int):
     """A ``dask.distributed.Client``: a new LocalCluster on loopback, or one connected to ``scheduler``."""
+    import dask
     from dask.distributed import Client, LocalCluster
 
     if scheduler is None:
-        cluster = LocalCluster(n_workers=int(n_workers), threads_per_worker=int(threads_per_worker), processes=True,
-                               host="127.0.0.1", dashboard_address=":0", silence_logs=logging.ERROR)
+        # a task's compiled sampler or solver can hold the GIL for minutes, starving the worker's
+        # heartbeats: with the default time-to-live (5 min) the scheduler then drops the worker and
+        # its nanny restarts it, and the task starts over (it looped this way on 1000-disk packings)
+        with dask.config.set({"distributed.scheduler.worker-ttl": None}):
+            cluster = LocalCluster(n_workers=int(n_workers), threads_per_worker=int(threads_per_worker),
+                                   processes=True, host="127.0.0.1", dashboard_address=":0",
+                                   silence_logs=logging.ERROR)
         try:
             with Client(cluster) as client:
                 yield client

@@ -10,8 +10,8 @@
 - ``eta_1``, ``eta_2`` (uniform samples, :mod:`fneopt.sampling.statistics`):
   ``eta_1 = sqrt(sum_k Var f_k) / ||<F>||`` and ``eta_2 = <||F_a - F_b||> / ||<F>||`` over every
   component of the load-bearing contacts, from hit-and-run chains run until every variable has a
-  bulk ESS of at least ``ess`` and an R-hat below ``rhat`` (or a step budget is spent: the row
-  says which criterion failed).
+  bulk ESS of at least ``ess`` and an R-hat below ``rhat`` (or a step budget, burn-in included, is
+  spent: the row says which criterion failed); not run above :data:`DIM_CAP` dimensions.
 """
 
 from __future__ import annotations
@@ -23,6 +23,12 @@ import numpy as np
 
 #: confidence level of the sampled eta_3 interval (that of :mod:`fneopt.sweep.sampled`)
 LEVEL = 0.95
+#: largest ensemble dimension the chains are run for. Measured here (2D jammed N = 1000, mu = 0.3,
+#: dimension 1117): 2e7 coordinate hit-and-run steps gave a smallest bulk ESS of 5 (R-hat 2.2), and
+#: Dikin rounding 5 after 4e6 steps: the autocorrelation time is ~3 dim^2 steps, so ESS 200 needs
+#: ~600 dim^2 steps; within a budget of a few million steps that is dim <= ~60-100. Above this cap
+#: the row says the chains were not run, rather than holding numbers from unmixed chains.
+DIM_CAP = 200
 
 
 def eta3_from_bounds(model: Any, sample: int, seed: int, mean_fn: float, *, error: float = 1e-6
@@ -87,11 +93,17 @@ def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, step_bud
             if poly.dim == 0:
                 out.update(eta_1=0.0, eta_2=0.0, sampler_ok=True, sampler="single point: the ensemble is one network")
                 return out
-            max_samples = max(int(step_budget // poly.dim), 2 * chains)  # the budget binds, whatever ess asks
+            if poly.dim > DIM_CAP:
+                out.update(sampler_dim=int(poly.dim), sampler=f"not run: dimension {poly.dim} > {DIM_CAP} (ESS {ess:g} "
+                           f"would need ~{600 * poly.dim ** 2:.1e} steps, budget {step_budget:.1e})")
+                return out
+            # the budget binds, whatever ess asks; a tenth of it is burn-in
+            max_samples = max(int(0.9 * step_budget // poly.dim), 2 * chains)
+            burn_in = max(int(0.1 * step_budget / chains), 10 * poly.dim)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 res = sample(model, seed=seed, chains=chains, ess=ess, rhat_limit=rhat, max_samples=max_samples,
-                             reduced=poly, warn=False, threads=1, solver=solver)
+                             burn_in=burn_in, reduced=poly, warn=False, threads=1, solver=solver)
             break
         except FneoptError as exc:
             error = f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
