@@ -224,7 +224,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary = summarise(runs)
     summary.to_csv(out / "eta_vs_mu.csv", index=False)
     plot(summary, runs, out / "eta_vs_mu.png", pressure=PRESSURE[q], sizes=sizes, seeds=len(seeds))
-    text = claims(summary, runs)
+    text = claims(summary, runs, sorted(set(mus)))
     if missing:
         text += (f"\nPARTIAL: {len(missing)} of {len(tasks)} packings not run yet (rerun without --report-only "
                  f"to finish them): {', '.join(missing)}\n")
