@@ -99,7 +99,9 @@ def plot(summary: pd.DataFrame, runs: pd.DataFrame, path: Path, *, pressure: flo
         ax_eta.set_title(f"{dim}D, N = {sizes[dim]}: indeterminacy", fontsize=9)
         ax_z.set_ylabel("contact number z")
         ax_z.set_title(f"{dim}D, N = {sizes[dim]}: contact number", fontsize=9)
-    fig.suptitle(f"LAMMPS bidisperse packings at p = {pressure:g} (lj units), {seeds} seed(s) per mu; "
+    per_point = summary["packings"] if len(summary) else pd.Series([0])
+    count = f"{per_point.min()}" if per_point.min() == per_point.max() else f"{per_point.min()}-{per_point.max()}"
+    fig.suptitle(f"LAMMPS bidisperse packings at p = {pressure:g} (lj units), {count} of {seeds} seed(s) per mu; "
                  "means over seeds with standard errors, dots: packings", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
