@@ -381,10 +381,10 @@ def test_eta_vs_mu_study_uses_the_library_measures():
     study = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(study)
     model = build_model(triangular(4), mu=0.3)
-    row = study.sampler_measures(model, 5, ess=100, rhat=1.05, step_budget=2e5)
+    row = study.sampler_measures(model, 5, ess=100, rhat=1.05, step_budget=1e6)
     poly = reduce(model)
-    res = sample(model, seed=5, chains=4, ess=100, rhat_limit=1.05, max_samples=max(int(2e5 // poly.dim), 400),
-                 reduced=poly, warn=False, threads=1)
+    res = sample(model, seed=5, chains=4, ess=100, rhat_limit=1.05, max_samples=max(int(0.9e6 // poly.dim), 8),
+                 burn_in=max(int(1e5 / 4), 10 * poly.dim), reduced=poly, warn=False, threads=1)
     assert row["sampler"] == "ok" and row["sampler_ok"]
     assert row["sampler_min_ess"] == pytest.approx(res.diagnostics.min_ess) and row["sampler_min_ess"] >= 100
     assert row["eta_1"] == pytest.approx(st.eta_1(res.fn(), res.ft()), rel=1e-12)
