@@ -262,6 +262,17 @@ def run_scan(
     return _frame(plain, done)
 
 
+def finished(tasks: Sequence[Mapping], out_dir: str | os.PathLike) -> tuple[pd.DataFrame, list[str]]:
+    """The rows of the tasks already stored in ``out_dir``, as :func:`run_scan` would return them
+    (in the order given), and the keys of the tasks without a stored result; runs nothing.
+
+    A stored record counts only if it holds this very task (a changed option is a new task)."""
+    plain = _check_tasks(tasks)
+    records = load_records(out_dir)
+    done = {t["key"]: records[t["key"]] for t in plain if records.get(t["key"], {}).get("task") == t}
+    return _frame([t for t in plain if t["key"] in done], done), [t["key"] for t in plain if t["key"] not in done]
+
+
 def _frame(tasks: list[dict[str, Any]], done: Mapping[str, Mapping[str, Any]]) -> pd.DataFrame:
     rows = []
     for task in tasks:

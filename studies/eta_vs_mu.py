@@ -160,23 +160,6 @@ def make_tasks(mus: Sequence[float], seeds: Sequence[int], dims: Sequence[int], 
     return tasks
 
 
-def stored_runs(tasks: Sequence[Mapping[str, Any]], out: Path) -> tuple[pd.DataFrame, list[str]]:
-    """The rows of the tasks finished so far in ``out`` (as :func:`fneopt.scan.run_scan` returns
-    them), and the keys of those not run yet."""
-    from fneopt.scan import load_records
-
-    records = load_records(out)
-    done = [dict(t) for t in tasks if t["key"] in records and records[t["key"]].get("task") == dict(t)]
-    rows = []
-    for task in done:
-        row = dict(task)
-        for name, value in records[task["key"]]["result"].items():
-            row[f"{name}_result" if name in task else name] = value
-        rows.append(row)
-    missing = [t["key"] for t in tasks if t not in done]
-    return pd.DataFrame(rows), missing
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default="studies/output/eta_vs_mu",
@@ -205,13 +188,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     tasks = make_tasks(mus, seeds, dims, quick=args.quick, sizes=sizes, pressure=PRESSURE[q])
-    from fneopt.scan import run_scan
+    from fneopt.scan import finished, run_scan
 
     packings = out / "packings"
     start = time.perf_counter()
     missing: list[str] = []
     if args.report_only:
-        runs, missing = stored_runs(tasks, out)
+        runs, missing = finished(tasks, out)
         if runs.empty:
             print(f"no finished tasks in {out / 'tasks'}", file=sys.stderr)
             return 1

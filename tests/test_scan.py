@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fneopt.scan import ScanError, load_records, run_scan, task_path, to_json_value
+from fneopt.scan import ScanError, finished, load_records, run_scan, task_path, to_json_value
 
 # the worker processes cannot import this test module: send its functions by value
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -72,6 +72,12 @@ def test_scan_writes_each_result_and_resumes_only_missing_tasks(tmp_path, cluste
     df2 = run_scan(tasks, square_task, out, scheduler=cluster.scheduler_address)
     assert calls(side).count("x=2") == 2 and len(calls(side)) == 6
     pd.testing.assert_frame_equal(df.drop(columns="pid"), df2.drop(columns="pid"))
+
+    # what is stored, without running: the same rows; a changed or new task is missing
+    changed = [*tasks[:4], {**tasks[4], "x": 9}, {"key": "x=5", "x": 5, "calls": str(side)}]
+    stored, missing = finished(changed, out)
+    assert missing == ["x=4", "x=5"] and len(calls(side)) == 6
+    pd.testing.assert_frame_equal(stored.drop(columns="pid"), df.iloc[:4].drop(columns="pid"))
 
     # nothing missing: nothing runs, no cluster is started
     run_scan(tasks, square_task, out, scheduler="tcp://127.0.0.1:1")
