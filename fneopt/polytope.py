@@ -413,9 +413,56 @@ def reduce(target: Target | LinearForm, solver: str = "auto", options: SolverOpt
         The set is empty.
     """
     form = target if isinstance(target, LinearForm) else linear_form(target)
-    n = form.n_vars
-    method = _hull_method(hull, n)
+    method = _hull_method(hull, form.n_vars)
     imp = implicit or find_implicit_equalities(form, solver, options)
+    eqs = hull_equalities(form, imp)
+    x0, basis = affine_hull(eqs.A_hull, eqs.b_hull, imp.relative_interior, method=method)
+    G_full, h_full, row_ids, keep = eqs.G, eqs.h, eqs.row_ids, eqs.keep.copy()
+    G_red = np.asarray(G_full @ basis)
+    h_red = h_full - G_full @ x0
+    norms = np.linalg.norm(G_red, axis=1)
+    full_norms = np.sqrt(np.asarray(G_full.multiply(G_full).sum(axis=1)).ravel())
+    constant = norms <= 1e-12 * np.maximum(full_norms, 1e-300)
+    keep &= ~constant
+    cones = eqs.cones
+    cn = form.cone_normal[cones]
+    ct = form.cone_tangent[cones]
+    return ReducedPolytope(
+        form=form, implicit=imp, A_hull=eqs.A_hull, b_hull=eqs.b_hull, x0=x0, basis=basis,
+        G=np.ascontiguousarray(G_red[keep]), h=h_red[keep], rows=row_ids[keep], row_norm=norms[keep],
+        cones=cones, Bn=basis[cn], xn0=x0[cn], Bt=basis[ct], xt0=x0[ct], mu=form.mu, hull_method=method,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class HullEqualities:
+    """The equalities of the affine hull and the inequality rows that may still constrain on it.
+
+    Attributes
+    ----------
+    A_hull, b_hull
+        The form's equalities and every implicit one (rows of ``G``, apex and surface-ray cones).
+    G, h, row_ids
+        Full-space inequality rows: the form's, then ``-x_n <= 0`` of each surface-ray cone; ``row_ids``
+        gives each row's index in ``form.G`` (``-1 - r`` for the r-th ray-cone row).
+    keep
+        Rows that are not implicit equalities (constant rows on the hull are found after the basis).
+    cones
+        Cones still active (not at the apex, not on one surface ray).
+    """
+
+    A_hull: sp.csr_matrix
+    b_hull: np.ndarray
+    G: sp.csr_matrix
+    h: np.ndarray
+    row_ids: np.ndarray
+    keep: np.ndarray
+    cones: np.ndarray
+
+
+def hull_equalities(form: LinearForm, imp: ImplicitEqualities) -> HullEqualities:
+    """The hull's equalities and the remaining inequality rows of ``form`` given its implicit equalities."""
+    n = form.n_vars
     extra_rows = [form.G[imp.rows]]
     extra_rhs = [form.h[imp.rows]]
     for k in imp.apex_cones:
@@ -431,36 +478,21 @@ def reduce(target: Target | LinearForm, solver: str = "auto", options: SolverOpt
         extra_rhs.append(np.zeros(2))
     A_hull = sp.vstack([form.A_eq] + extra_rows, format="csr")
     b_hull = np.concatenate([form.b_eq] + extra_rhs)
-    x0, basis = affine_hull(A_hull, b_hull, imp.relative_interior, method=method)
-
-    # linear rows that still constrain: not implicit, with a non-zero projection onto the hull;
     # a surface-ray cone leaves x_n >= 0 behind as a linear row
     keep = np.ones(form.G.shape[0], dtype=bool)
     keep[imp.rows] = False
-    G_full = form.G
-    h_full = form.h
+    G_full, h_full = form.G, form.h
     row_ids = np.arange(form.G.shape[0])
-    if len(imp.ray_cones):
-        G_full = sp.vstack([G_full, sp.csr_matrix((-np.ones(len(imp.ray_cones)),
-                                                   (np.arange(len(imp.ray_cones)), form.cone_normal[imp.ray_cones])),
-                                                  shape=(len(imp.ray_cones), n))], format="csr")
-        h_full = np.concatenate([h_full, np.zeros(len(imp.ray_cones))])
-        keep = np.concatenate([keep, np.ones(len(imp.ray_cones), dtype=bool)])
-        row_ids = np.concatenate([row_ids, -1 - np.arange(len(imp.ray_cones))])
-    G_red = np.asarray(G_full @ basis)
-    h_red = h_full - G_full @ x0
-    norms = np.linalg.norm(G_red, axis=1)
-    full_norms = np.sqrt(np.asarray(G_full.multiply(G_full).sum(axis=1)).ravel())
-    constant = norms <= 1e-12 * np.maximum(full_norms, 1e-300)
-    keep &= ~constant
+    n_ray = len(imp.ray_cones)
+    if n_ray:
+        G_full = sp.vstack([G_full, sp.csr_matrix((-np.ones(n_ray), (np.arange(n_ray), form.cone_normal[imp.ray_cones])),
+                                                  shape=(n_ray, n))], format="csr")
+        h_full = np.concatenate([h_full, np.zeros(n_ray)])
+        keep = np.concatenate([keep, np.ones(n_ray, dtype=bool)])
+        row_ids = np.concatenate([row_ids, -1 - np.arange(n_ray)])
     cones = np.setdiff1d(np.arange(form.n_cones), np.concatenate([imp.apex_cones, imp.ray_cones]))
-    cn = form.cone_normal[cones]
-    ct = form.cone_tangent[cones]
-    return ReducedPolytope(
-        form=form, implicit=imp, A_hull=A_hull, b_hull=b_hull, x0=x0, basis=basis,
-        G=np.ascontiguousarray(G_red[keep]), h=h_red[keep], rows=row_ids[keep], row_norm=norms[keep],
-        cones=cones, Bn=basis[cn], xn0=x0[cn], Bt=basis[ct], xt0=x0[ct], mu=form.mu, hull_method=method,
-    )
+    return HullEqualities(A_hull, b_hull, sp.csr_matrix(G_full), np.asarray(h_full, dtype=float), row_ids, keep,
+                          cones.astype(np.int64))
 
 
 def _hull_method(hull: str, n: int) -> str:
@@ -508,6 +540,44 @@ def affine_hull(A: sp.spmatrix, b: np.ndarray, point: np.ndarray, method: str = 
     return x0, np.ascontiguousarray(Q[:, rank:])
 
 
+class RowSpace:
+    """Rows of ``A x = b`` scaled to unit norm, with a sparse factorisation of ``A_s A_s^T + delta I``.
+
+    The factor gives the projection onto ``{A x = b}`` and, from its pivots ~ ``delta``, the number of
+    dependent rows, hence the null-space dimension, without any dense array (:func:`sparse_affine_hull`).
+    """
+
+    def __init__(self, A: sp.spmatrix, b: np.ndarray):
+        A = sp.csr_matrix(A, dtype=float)
+        self.n = int(A.shape[1])
+        norms = np.sqrt(np.asarray(A.multiply(A).sum(axis=1)).ravel())
+        live = norms > 0
+        self.As = (sp.diags(1.0 / norms[live]) @ A[live]).tocsr()
+        self.bs = np.asarray(b, dtype=float)[live] / norms[live]
+        self.AsT = self.As.T.tocsr()
+        self.m = int(self.As.shape[0])
+        self.lu = None
+        self.n_dependent = 0
+        if self.m:
+            K = (self.As @ self.AsT).tocsc() + HULL_REGULARISATION * sp.identity(self.m, format="csc")
+            self.lu = scipy.sparse.linalg.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                               options={"SymmetricMode": True})
+            self.n_dependent = int(np.sum(np.abs(self.lu.U.diagonal()) < 1e4 * HULL_REGULARISATION))
+
+    @property
+    def null_dimension(self) -> int:
+        """Dimension of ``null(A)``: ``n - m + (dependent rows)``."""
+        return min(max(self.n - self.m, 0) + self.n_dependent, self.n)
+
+    def project_point(self, point: np.ndarray, sweeps: int = 3) -> np.ndarray:
+        """``point`` moved onto ``{A x = b}`` (orthogonally, to rounding after a few sweeps)."""
+        point = np.array(point, dtype=float)
+        if self.m:
+            for _ in range(sweeps):
+                point -= self.AsT @ self.lu.solve(self.As @ point - self.bs)
+        return point
+
+
 def sparse_affine_hull(A: sp.spmatrix, b: np.ndarray, point: np.ndarray, seed: int = 0
                        ) -> tuple[np.ndarray, np.ndarray]:
     """``(x0, B)`` as :func:`affine_hull`, without any n x n or m x n dense array.
@@ -552,19 +622,10 @@ def sparse_affine_hull(A: sp.spmatrix, b: np.ndarray, point: np.ndarray, seed: i
     """
     A = sp.csr_matrix(A, dtype=float)
     n = A.shape[1]
-    point = np.array(point, dtype=float)
-    norms = np.sqrt(np.asarray(A.multiply(A).sum(axis=1)).ravel())
-    live = norms > 0
-    if not np.any(live):
-        return point, np.eye(n)
-    As = (sp.diags(1.0 / norms[live]) @ A[live]).tocsr()
-    bs = np.asarray(b, dtype=float)[live] / norms[live]
-    AsT = As.T.tocsr()
-    m = As.shape[0]
-    K = (As @ AsT).tocsc() + HULL_REGULARISATION * sp.identity(m, format="csc")
-    lu = scipy.sparse.linalg.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                                  options={"SymmetricMode": True})
-    n_dependent = int(np.sum(np.abs(lu.U.diagonal()) < 1e4 * HULL_REGULARISATION))
+    rows = RowSpace(A, b)
+    if rows.m == 0:
+        return np.array(point, dtype=float), np.eye(n)
+    As, AsT, lu = rows.As, rows.AsT, rows.lu
 
     def project(X: np.ndarray) -> np.ndarray:
         for j in range(0, X.shape[1], HULL_BLOCK):
@@ -572,9 +633,8 @@ def sparse_affine_hull(A: sp.spmatrix, b: np.ndarray, point: np.ndarray, seed: i
             block -= AsT @ lu.solve(np.asarray(As @ block))
         return X
 
-    for _ in range(3):
-        point -= AsT @ lu.solve(As @ point - bs)
-    k_expected = min(max(n - m, 0) + n_dependent, n)
+    point = rows.project_point(point)
+    k_expected = rows.null_dimension
     rng = np.random.default_rng(seed)
     oversample = HULL_OVERSAMPLE
     while True:

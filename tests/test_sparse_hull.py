@@ -115,7 +115,7 @@ def test_sampling_above_the_old_dense_limit():
         reduce(problem, hull="dense")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MixingWarning)
-        res = sample(problem, 200, seed=5, chains=2, thin=20)
+        res = sample(problem, 200, seed=5, chains=2, thin=20, method="dense")
     assert res.poly.hull_method == "sparse" and res.poly.dim == 10
     x = res.x
     assert np.max(np.abs(problem.A_eq @ x.T - 1.0)) <= SAMPLE_TOL

@@ -8,7 +8,11 @@ draw order, chains one after the other), per-contact diagnostics ``ess_fn`` / ``
 ``ess_ft`` / ``rhat_ft``), and the scalars ``min_ess``, ``max_rhat``, ``seconds``, ``seed``,
 ``thin``, ``center_radius``. ``--reduced`` writes the hull coordinates ``w`` (n_samples x D) with
 ``x0`` and ``basis`` instead of the forces (``f = force_scale * (x0 + basis @ w)`` in the model's
-variable order: fn of every load-bearing contact, then each tangential component). ``--stats-only``
+variable order: fn of every load-bearing contact, then each tangential component); with the local
+method the basis is sparse and stored as ``basis_data``, ``basis_indices``, ``basis_indptr``,
+``basis_shape`` (``scipy.sparse.csc_matrix((data, indices, indptr), shape)``).
+``--method local|dense|auto`` picks the walk (``local``: sparse basis of local self-stress states,
+the default from 1000 force variables on), ``--overrelax R`` its overrelaxation cycle. ``--stats-only``
 writes no draws: per-contact means and standard deviations (``fn_mean``, ``fn_std``, ...), the
 P(f) histogram of ``fn / <fn>`` (``pf_edges``, ``pf_density``, ``pf_error``) and the diagnostics.
 ``--ess E`` runs until every force component has bulk ESS >= E and R-hat < 1.01.
@@ -21,6 +25,7 @@ import argparse
 import warnings
 
 import numpy as np
+import scipy.sparse as sp
 
 from fneopt.commands.common import (
     add_model_options,
@@ -38,6 +43,8 @@ def cmd_sample(args: argparse.Namespace) -> int:
     import sys
     import time
 
+    from threadpoolctl import threadpool_limits
+
     from fneopt.sampling.diagnostics import MixingWarning
     from fneopt.sampling.sampler import sample
 
@@ -53,10 +60,14 @@ def cmd_sample(args: argparse.Namespace) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MixingWarning)
         try:
-            result = sample(model, args.n, seed=args.seed, chains=args.chains, thin=args.thin, burn_in=args.burn_in,
-                            direction=args.direction, rounding=args.rounding, solver=args.solver, ess=args.ess,
-                            max_samples=args.max_samples, threads=args.threads,
-                            progress=None if bar is None else bar.update)
+            # one BLAS thread: the sampler's own threads use the cores (two OpenBLAS threads made the
+            # dense hull of a 5000-disk packing 14x slower on 2 cores)
+            with threadpool_limits(limits=1, user_api="blas"):
+                result = sample(model, args.n, seed=args.seed, chains=args.chains, thin=args.thin,
+                                burn_in=args.burn_in, direction=args.direction, rounding=args.rounding,
+                                method=args.method, overrelax=args.overrelax, solver=args.solver, ess=args.ess,
+                                max_samples=args.max_samples, time_limit=args.time_limit, threads=args.threads,
+                                progress=None if bar is None else bar.update)
         finally:
             if bar is not None:
                 bar.close()
@@ -103,8 +114,15 @@ def _arrays(args: argparse.Namespace, model, result) -> dict[str, np.ndarray]:
                       rhat_ft=rhat[m:(nt + 1) * m].reshape(nt, m).T.copy())
     if args.reduced:
         poly = result.poly
-        arrays.update(w=result.w.astype(dtype, copy=False), x0=poly.x0, basis=poly.basis,
-                      force_scale=np.float64(model.force_scale), chain=result.chain)
+        arrays.update(w=result.w.astype(dtype, copy=False), x0=poly.x0, force_scale=np.float64(model.force_scale),
+                      chain=result.chain)
+        if sp.issparse(poly.basis):
+            # the local basis as CSC arrays: scipy.sparse.csc_matrix((data, indices, indptr), shape)
+            B = sp.csc_matrix(poly.basis)
+            arrays.update(basis_data=B.data, basis_indices=B.indices, basis_indptr=B.indptr,
+                          basis_shape=np.asarray(B.shape, dtype=np.int64))
+        else:
+            arrays["basis"] = poly.basis
         return arrays
     fn, ft = result.load_bearing_forces(np.float64 if args.stats_only else dtype)
     if not args.stats_only:
@@ -157,6 +175,8 @@ def register(subparsers) -> None:
                    help="run until every force component has bulk ESS >= this and R-hat < 1.01")
     p.add_argument("--max-samples", type=positive_int, default=None,
                    help="with --ess: cap on the draws walked (default 2e6 at the starting thinning)")
+    p.add_argument("--time-limit", type=positive_float, default=None,
+                   help="with --ess: start no new round after this many seconds (reports what was reached)")
     p.add_argument("--seed", type=nonnegative_int, required=True, help="random seed")
     p.add_argument("--chains", type=positive_int, default=4, help="independent chains (run as one batch)")
     p.add_argument("--thin", type=positive_int, default=None, help="hit-and-run steps per sample (default: the dimension)")
@@ -164,6 +184,13 @@ def register(subparsers) -> None:
     p.add_argument("--direction", choices=["coordinate", "random"], default="coordinate")
     p.add_argument("--rounding", choices=["auto", "dikin", "covariance", "none"], default="auto",
                    help="auto: dikin unless its predicted cost exceeds half the run")
+    p.add_argument("--method", choices=["auto", "local", "dense"], default="auto",
+                   help="local: coordinate steps along a sparse basis of local self-stress states (cost per step: "
+                        "the rows a state touches); dense: an orthonormal hull basis with --rounding; auto: local "
+                        "from 1000 force variables on")
+    p.add_argument("--overrelax", type=nonnegative_int, default=None,
+                   help="local method: sweeps per overrelaxation cycle (all but the last reflect about the chord "
+                        "midpoint; default 16, 0 = plain hit-and-run)")
     p.add_argument("--threads", type=positive_int, default=None, help="sampler threads (default: the cores available)")
     p.add_argument("--float64", action="store_true", help="write forces in float64 (default float32)")
     out_kind = p.add_mutually_exclusive_group()

@@ -62,64 +62,64 @@ def _refresh(c, w, s, y, G, h, xn0, Bn, xt0, Bt):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _one_cone(yn, y1, y2, e, b1, b2, mu2, lo, hi):  # pragma: no cover - compiled
+    """Narrow ``[lo, hi]`` by one cone ``|y_t| <= mu y_n`` along the direction ``(e, b1, b2)``."""
+    bb = b1 * b1 + b2 * b2
+    scale = bb + mu2 * e * e
+    if scale == 0.0:
+        return lo, hi
+    qa = bb - mu2 * e * e
+    qb = y1 * b1 + y2 * b2 - mu2 * yn * e
+    qc = y1 * y1 + y2 * y2 - mu2 * yn * yn
+    if qc > 0.0:
+        qc = 0.0
+    if abs(qa) <= 1e-12 * scale:
+        # along the surface: 2 qb t + qc <= 0 is linear
+        lo_c = -math.inf
+        hi_c = math.inf
+        if qb < 0.0:
+            lo_c = -qc / (2.0 * qb)
+        elif qb > 0.0:
+            hi_c = -qc / (2.0 * qb)
+    else:
+        disc = qb * qb - qa * qc
+        disc = math.sqrt(disc) if disc > 0.0 else 0.0
+        p = -(qb + disc) if qb >= 0.0 else -(qb - disc)
+        r1 = p / qa
+        r2 = qc / p if p != 0.0 else 0.0
+        small = r1 if r1 < r2 else r2
+        big = r2 if r1 < r2 else r1
+        if qa < 0.0:  # the direction points into the double cone
+            if e > 0.0:
+                lo_c = big
+                hi_c = math.inf
+            else:
+                lo_c = -math.inf
+                hi_c = small
+        else:
+            lo_c = small
+            hi_c = big
+    # never across the apex: x_n + t e >= 0
+    if e > 0.0:
+        tn = -yn / e
+        if tn > lo_c:
+            lo_c = tn
+    elif e < 0.0:
+        tn = -yn / e
+        if tn < hi_c:
+            hi_c = tn
+    if lo_c > lo:
+        lo = lo_c
+    if hi_c < hi:
+        hi = hi_c
+    return lo, hi
+
+
+@njit(cache=True, nogil=True)
 def _cone_chord(y, c, Ej, mu2, lo, hi):  # pragma: no cover - compiled
     """Narrow ``[lo, hi]`` by every cone of chain ``c`` along the cone directions ``Ej`` (K, 3)."""
-    K = y.shape[1]
-    for kk in range(K):
-        e = Ej[kk, 0]
-        b1 = Ej[kk, 1]
-        b2 = Ej[kk, 2]
-        bb = b1 * b1 + b2 * b2
-        scale = bb + mu2 * e * e
-        if scale == 0.0:
-            continue
-        yn = y[c, kk, 0]
-        y1 = y[c, kk, 1]
-        y2 = y[c, kk, 2]
-        qa = bb - mu2 * e * e
-        qb = y1 * b1 + y2 * b2 - mu2 * yn * e
-        qc = y1 * y1 + y2 * y2 - mu2 * yn * yn
-        if qc > 0.0:
-            qc = 0.0
-        if abs(qa) <= 1e-12 * scale:
-            # along the surface: 2 qb t + qc <= 0 is linear
-            lo_c = -math.inf
-            hi_c = math.inf
-            if qb < 0.0:
-                lo_c = -qc / (2.0 * qb)
-            elif qb > 0.0:
-                hi_c = -qc / (2.0 * qb)
-        else:
-            disc = qb * qb - qa * qc
-            disc = math.sqrt(disc) if disc > 0.0 else 0.0
-            p = -(qb + disc) if qb >= 0.0 else -(qb - disc)
-            r1 = p / qa
-            r2 = qc / p if p != 0.0 else 0.0
-            small = r1 if r1 < r2 else r2
-            big = r2 if r1 < r2 else r1
-            if qa < 0.0:  # the direction points into the double cone
-                if e > 0.0:
-                    lo_c = big
-                    hi_c = math.inf
-                else:
-                    lo_c = -math.inf
-                    hi_c = small
-            else:
-                lo_c = small
-                hi_c = big
-        # never across the apex: x_n + t e >= 0
-        if e > 0.0:
-            tn = -yn / e
-            if tn > lo_c:
-                lo_c = tn
-        elif e < 0.0:
-            tn = -yn / e
-            if tn < hi_c:
-                hi_c = tn
-        if lo_c > lo:
-            lo = lo_c
-        if hi_c < hi:
-            hi = hi_c
+    for kk in range(y.shape[1]):
+        lo, hi = _one_cone(y[c, kk, 0], y[c, kk, 1], y[c, kk, 2], Ej[kk, 0], Ej[kk, 1], Ej[kk, 2], mu2, lo, hi)
     return lo, hi
 
 
@@ -213,6 +213,93 @@ def coordinate_block(w, s, y, Tt, D, E, G, h, xn0, Bn, xt0, Bt, mu, u, steps, re
             since_refresh = 0
             for c in range(C):
                 _refresh(c, w, s, y, G, h, xn0, Bn, xt0, Bt)
+        since_record += 1
+        if since_record == record_every:
+            since_record = 0
+            if rec < n_rec:
+                for c in range(C):
+                    for d in range(k):
+                        out[c, rec, d] = w[c, d]
+                rec += 1
+    return OK, rec
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def sparse_coordinate_block(w, s, y, col_ptr, col_row, col_val, cone_ptr, cone_id, cone_dir, row_ptr, row_col,
+                            row_val, h, y0, cy_ptr, cy_col, cy_val, mu, u, steps, refresh, done, record_every,
+                            out, rec, reflect):  # pragma: no cover - compiled
+    """``u.shape[0]`` coordinate steps of every chain along sparse axes, in place; returns ``(status, rec)``.
+
+    The sparse twin of :func:`coordinate_block` (identity transform): axis ``j`` moves ``w_j`` alone;
+    its linear rows are ``col_row[col_ptr[j]:col_ptr[j + 1]]`` with entries ``col_val`` (column j of
+    the reduced ``G``), its cones ``cone_id[cone_ptr[j]:cone_ptr[j + 1]]`` with directions
+    ``cone_dir`` (rows ``(e, b1, b2)``). A step costs the rows and cones the axis touches. Every
+    ``refresh`` steps ``s = h - G w`` (CSR ``row_*``) and ``y = y0 + C w`` (CSR ``cy_*`` over the
+    3 K cone components) are recomputed.
+
+    With ``reflect = R > 1``, in every ``R`` sweeps of the axes all but the last are *reflections*: the
+    point jumps to its mirror image about the chord's midpoint (``t = lo + hi``), an involution of
+    every chord that keeps the uniform measure (overrelaxation); the last sweep draws uniformly on
+    the chords (ergodicity).
+    """
+    C, k = w.shape
+    m = s.shape[1]
+    K = y.shape[1]
+    n_rec = out.shape[1]
+    mu2 = mu * mu
+    block = u.shape[0]
+    j = steps % k
+    since_refresh = steps % refresh
+    since_record = done % record_every
+    sweep = steps // k
+    for b in range(block):
+        mirror = reflect > 1 and sweep % reflect != reflect - 1
+        a0 = col_ptr[j]
+        a1 = col_ptr[j + 1]
+        c0 = cone_ptr[j]
+        c1 = cone_ptr[j + 1]
+        for c in range(C):
+            qmax = _TINY
+            qmin = -_TINY
+            for p in range(a0, a1):
+                q = col_val[p] / s[c, col_row[p]]
+                qmax = q if q > qmax else qmax
+                qmin = q if q < qmin else qmin
+            hi = 1.0 / qmax if qmax > _TINY else math.inf
+            lo = 1.0 / qmin if qmin < -_TINY else -math.inf
+            for p in range(c0, c1):
+                kk = cone_id[p]
+                lo, hi = _one_cone(y[c, kk, 0], y[c, kk, 1], y[c, kk, 2], cone_dir[p, 0], cone_dir[p, 1],
+                                   cone_dir[p, 2], mu2, lo, hi)
+            if hi == math.inf or lo == -math.inf:
+                return UNBOUNDED, rec
+            t = lo + hi if mirror else lo + (hi - lo) * u[b, c]
+            w[c, j] += t
+            for p in range(a0, a1):
+                s[c, col_row[p]] -= t * col_val[p]
+            for p in range(c0, c1):
+                kk = cone_id[p]
+                y[c, kk, 0] += t * cone_dir[p, 0]
+                y[c, kk, 1] += t * cone_dir[p, 1]
+                y[c, kk, 2] += t * cone_dir[p, 2]
+        j += 1
+        if j == k:
+            j = 0
+            sweep += 1
+        since_refresh += 1
+        if since_refresh == refresh:
+            since_refresh = 0
+            for c in range(C):
+                for i in range(m):
+                    acc = h[i]
+                    for p in range(row_ptr[i], row_ptr[i + 1]):
+                        acc -= row_val[p] * w[c, row_col[p]]
+                    s[c, i] = acc if acc > 0.0 else 0.0
+                for r in range(3 * K):
+                    acc = y0[r]
+                    for p in range(cy_ptr[r], cy_ptr[r + 1]):
+                        acc += cy_val[p] * w[c, cy_col[p]]
+                    y[c, r // 3, r % 3] = acc
         since_record += 1
         if since_record == record_every:
             since_record = 0

@@ -34,10 +34,20 @@ from fneopt.model import ForceModel
 from fneopt.polytope import ReducedPolytope, Target, reduce
 from fneopt.sampling.diagnostics import ESS_PER_CHAIN, RHAT_LIMIT, Diagnostics, check_mixing, ess_bulk_and_rhat
 from fneopt.sampling.hit_and_run import DIRECTIONS, ENGINES, HitAndRun
+from fneopt.sampling.local_basis import LocalPolytope, reduce_local
 from fneopt.sampling.rounding import Rounding, covariance_rounding, dikin_rounding
+from fneopt.sampling.sparse_walk import SparseHitAndRun
 from fneopt.solve import SolverOptions
 
 ROUNDINGS = ("auto", "dikin", "covariance", "none")
+#: ``local``: coordinate hit-and-run along a sparse basis of local states (:mod:`~fneopt.sampling.local_basis`);
+#: ``dense``: along an orthonormal hull basis, with the rounding option; ``auto``: see :func:`choose_method`
+METHODS = ("auto", "local", "dense")
+#: ``method="auto"`` picks the local basis from this many force variables on
+LOCAL_FROM_VARIABLES = 1000
+#: local method: sweeps per cycle of overrelaxation (all but the last of every cycle reflect the point about
+#: the chord's midpoint); 16 doubled the median ESS per step on a jammed 2D N = 1000 mu = 0.3 packing
+OVERRELAX = 16
 #: Newton iterations assumed by the cost model of the Dikin rounding (10-40 measured)
 NEWTON_ITERATIONS = 30
 #: the Dikin rounding is always done below this predicted cost (~0.1 s): skipping only pays at large dimension
@@ -96,6 +106,8 @@ class SampleResult:
         The ``ess`` the run was asked for (None: a fixed number of samples).
     rounding_choice
         How the rounding was chosen: the option, and for ``auto`` the predicted costs.
+    overrelax
+        Sweeps per overrelaxation cycle of the local walk (0: none).
     """
 
     w: np.ndarray
@@ -103,7 +115,7 @@ class SampleResult:
     diagnostics: Diagnostics
     center: ChebyshevCenter | None
     rounding: Rounding | None
-    poly: ReducedPolytope
+    poly: ReducedPolytope | LocalPolytope
     thin: int
     burn_in: int
     direction: str
@@ -113,6 +125,7 @@ class SampleResult:
     steps: int = 0
     ess_target: float | None = None
     rounding_choice: dict[str, Any] = field(default_factory=dict)
+    overrelax: int = 0
 
     @property
     def n_chains(self) -> int:
@@ -127,9 +140,8 @@ class SampleResult:
         """Scaled variables ``index`` of every draw, (rows, len(index)), computed in row blocks."""
         index = np.asarray(index, dtype=np.int64)
         out = np.empty((self.w.shape[0], index.size), dtype=dtype)
-        x0, B = self.poly.x0[index], self.poly.basis[index]
         for a in range(0, self.w.shape[0], _ROW_BLOCK):
-            out[a:a + _ROW_BLOCK] = x0 + self.w[a:a + _ROW_BLOCK] @ B.T
+            out[a:a + _ROW_BLOCK] = full_columns(self.poly, self.w[a:a + _ROW_BLOCK], index)
         return out
 
     def draws(self) -> np.ndarray:
@@ -186,6 +198,9 @@ class SampleResult:
             "chains": self.n_chains,
             "dimension": self.poly.dim,
             "hull": self.poly.hull_method,
+            "method": "local" if isinstance(self.poly, LocalPolytope) else "dense",
+            "overrelax": self.overrelax,
+            "local_basis": self.poly.local.as_dict() if isinstance(self.poly, LocalPolytope) else None,
             "thin": self.thin,
             "burn_in": self.burn_in,
             "steps_per_chain": self.steps,
@@ -223,6 +238,33 @@ def rounding_pays(poly: ReducedPolytope, run_steps: float) -> tuple[bool, dict[s
                                           "predicted_run_flops": cost_run}
 
 
+def full_columns(poly: ReducedPolytope | LocalPolytope, w: np.ndarray, index: np.ndarray | slice) -> np.ndarray:
+    """Full-space scaled variables ``index`` of points ``w`` (..., dim), for a dense or a local basis."""
+    if isinstance(poly, LocalPolytope):
+        return poly.full_columns(w, index)
+    return poly.x0[index] + w @ poly.basis[index].T
+
+
+def choose_method(target: Target, method: str, rounding: str, direction: str) -> str:
+    """``local`` or ``dense`` for ``method``: ``auto`` is ``local`` from :data:`LOCAL_FROM_VARIABLES` variables on,
+    unless a rounding or random directions (dense-only options) were asked for.
+
+    Raises
+    ------
+    ModelError
+        An unknown method, or ``local`` with a rounding or random directions.
+    """
+    if method not in METHODS:
+        raise ModelError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    dense_only = rounding in ("dikin", "covariance") or direction == "random"
+    if method == "local" and dense_only:
+        raise ModelError("method 'local' walks coordinate axes of the local basis without rounding: "
+                         "use rounding='none' or 'auto' and direction='coordinate', or method='dense'")
+    if method == "auto":
+        return "local" if target.n_vars >= LOCAL_FROM_VARIABLES and not dense_only else "dense"
+    return method
+
+
 def sample(
     target: Target,
     n_samples: int | None = None,
@@ -241,8 +283,11 @@ def sample(
     rhat_limit: float = RHAT_LIMIT,
     ess_limit: float | None = None,
     engine: str = "numba",
+    method: str = "auto",
+    overrelax: int | None = None,
     ess: float | None = None,
     max_samples: int | None = None,
+    time_limit: float | None = None,
     threads: int | None = None,
     progress: Callable[[float, str], None] | None = None,
 ) -> SampleResult:
@@ -286,13 +331,25 @@ def sample(
         ``ess`` when given).
     engine
         ``numba`` (compiled coordinate steps, the default) or ``numpy`` (the vectorised reference);
-        see :mod:`~fneopt.sampling.hit_and_run`. Both sample the same chain up to rounding.
+        see :mod:`~fneopt.sampling.hit_and_run`. Both sample the same chain up to rounding. The
+        local method always runs compiled.
+    method
+        ``local`` (coordinate steps along a sparse basis of local self-stress states,
+        :mod:`~fneopt.sampling.local_basis`: a step costs the rows a state touches), ``dense``
+        (an orthonormal hull basis, with ``rounding``) or ``auto`` (:func:`choose_method`).
+    overrelax
+        Local method: in every ``overrelax`` sweeps of the axes, all but the last move each point to
+        its mirror image about the chord's midpoint (a measure-preserving involution: overrelaxation),
+        the last draws uniformly. Default :data:`OVERRELAX`; 0 or 1: plain hit-and-run.
     ess
         Run until every variable's bulk ESS is at least this and every R-hat below
         ``rhat_limit`` (or ``max_samples`` is reached, with a warning).
     max_samples
         With ``ess``: cap on the draws (all chains) at the starting thinning; default
         :data:`MAX_SAMPLES`.
+    time_limit
+        With ``ess``: start no new round once the run has taken this many seconds (the diagnostics
+        say what was reached; a :class:`MixingWarning` when short of the targets).
     threads
         Threads of the compiled engine (default: the cores this process may use).
     progress
@@ -318,17 +375,30 @@ def sample(
         raise ModelError(f"need n_samples >= 1 (or an ess target), got {n_samples}")
     if ess is not None and not float(ess) > 0:
         raise ModelError(f"ess must be positive, got {ess}")
+    if time_limit is not None and (ess is None or not float(time_limit) > 0):
+        raise ModelError(f"time_limit needs an ess target and must be positive, got {time_limit}")
     if int(chains) < 1:
         raise ModelError(f"need chains >= 1, got {chains}")
+    if reduced is not None:
+        method = "local" if isinstance(reduced, LocalPolytope) else "dense"
+    method = choose_method(target, method, rounding, direction)
+    if overrelax is not None and (int(overrelax) < 0 or (method == "dense" and int(overrelax) > 1)):
+        raise ModelError(f"overrelax must be >= 0 and applies to the local method only, got {overrelax} "
+                         f"with method {method!r}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    poly = reduced if reduced is not None else reduce(target, solver, options)
+    if reduced is not None:
+        poly = reduced
+    else:
+        poly = reduce_local(target, solver, options) if method == "local" else reduce(target, solver, options)
     timings["reduce"] = time.perf_counter() - t0
     k = poly.dim
     if k == 0:
         raise ModelError("the feasible set is a single point (dimension 0): there is nothing to sample")
     t = time.perf_counter()
     center = None
-    if start is None:
+    if start is None and isinstance(poly, LocalPolytope):
+        w_start = np.repeat(poly.start[None, :], chains, axis=0)     # the analytic centre
+    elif start is None:
         center = chebyshev_center(target, solver=solver, options=options, reduced=poly)
         if center.radius_scaled <= 0:
             raise ModelError("the Chebyshev radius is 0: the set has no interior within its hull")
@@ -355,12 +425,19 @@ def sample(
 
     t = time.perf_counter()
     choice: dict[str, Any] = {"option": rounding}
-    if rounding == "auto":
+    if isinstance(poly, LocalPolytope):
+        choice.update(chosen="none", reason="the local method walks the axes of its sparse basis")
+        rounding = "none"
+    elif rounding == "auto":
         pays, costs = rounding_pays(poly, chains * (planned + burn_in))
         choice.update(costs, chosen="dikin" if pays else "none")
         rounding = "dikin" if pays else "none"
-    state = HitAndRun(poly, None, direction, engine=engine, threads=threads).start(w_start)
     rnd = None
+    if isinstance(poly, LocalPolytope):
+        walker = SparseHitAndRun(poly, threads=threads, reflect=OVERRELAX if overrelax is None else int(overrelax))
+        state = walker.start(w_start)
+    else:
+        state = HitAndRun(poly, None, direction, engine=engine, threads=threads).start(w_start)
     if rounding in ("dikin", "covariance"):
         rnd = dikin_rounding(poly, w_start[0])
     if rounding == "covariance":
@@ -369,8 +446,9 @@ def sample(
     timings["rounding"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    walker = HitAndRun(poly, None if rnd is None else rnd.transform, direction, engine=engine, threads=threads)
-    state = walker.start(state.w)
+    if not isinstance(poly, LocalPolytope):
+        walker = HitAndRun(poly, None if rnd is None else rnd.transform, direction, engine=engine, threads=threads)
+        state = walker.start(state.w)
     if burn_in:
         walker.run(state, int(burn_in), int(burn_in) + 1, rng)
     diag_seconds = 0.0
@@ -390,8 +468,9 @@ def sample(
         diag = _diagnose(poly, w[:, :min(lengths)], rhat_limit, ess_limit)
         diag_seconds = time.perf_counter() - td
     else:
+        deadline = None if time_limit is None else t0 + float(time_limit)
         w, thin, steps, diag, diag_seconds = _run_to_ess(poly, walker, state, rng, float(ess), per_chain, thin,
-                                                        max_samples or MAX_SAMPLES, rhat_limit, progress)
+                                                        max_samples or MAX_SAMPLES, rhat_limit, progress, deadline)
         lengths = [w.shape[1]] * chains
         timings["sampling"] = time.perf_counter() - t - diag_seconds
     timings["diagnostics"] = diag_seconds
@@ -402,14 +481,16 @@ def sample(
     return SampleResult(w=w_rows, chain=chain, diagnostics=diag, center=center, rounding=rnd, poly=poly, thin=thin,
                         burn_in=int(burn_in), direction=direction, seconds=time.perf_counter() - t0,
                         model=target if isinstance(target, ForceModel) else None, timings=timings, steps=int(steps),
-                        ess_target=None if ess is None else float(ess), rounding_choice=choice)
+                        ess_target=None if ess is None else float(ess), rounding_choice=choice,
+                        overrelax=int(getattr(walker, "reflect", 0)))
 
 
-def _run_to_ess(poly: ReducedPolytope, walker: HitAndRun, state, rng: np.random.Generator, target: float,
-                per_chain: int, thin: int, max_samples: int, rhat_limit: float,
-                progress: Callable[[float, str], None] | None
+def _run_to_ess(poly: ReducedPolytope | LocalPolytope, walker: HitAndRun | SparseHitAndRun, state,
+                rng: np.random.Generator, target: float, per_chain: int, thin: int, max_samples: int,
+                rhat_limit: float, progress: Callable[[float, str], None] | None, deadline: float | None = None
                 ) -> tuple[np.ndarray, int, int, Diagnostics, float]:
-    """Grow the run in rounds until min bulk ESS >= ``target`` and max R-hat < ``rhat_limit``.
+    """Grow the run in rounds until min bulk ESS >= ``target`` and max R-hat < ``rhat_limit``
+    (or ``max_samples`` draws, or the ``deadline`` of ``time.perf_counter()`` passed).
 
     Returns the draws (chains, draws, dim), the final thinning, steps per chain, the diagnostics
     and the seconds spent in them.
@@ -436,6 +517,10 @@ def _run_to_ess(poly: ReducedPolytope, walker: HitAndRun, state, rng: np.random.
             progress(min(min_ess / target, 1.0), f"min ESS {min_ess:.0f}/{target:g}, max R-hat {diag.max_rhat:.4f}")
         if min_ess >= target and diag.max_rhat < rhat_limit:
             return w, thin, steps, diag, diag_seconds
+        if deadline is not None and time.perf_counter() >= deadline:
+            if progress is not None:
+                progress(min(min_ess / target, 1.0), "stopped at the time limit")
+            return w, thin, steps, diag, diag_seconds
         n = w.shape[1]
         tau = chains * n / max(min_ess, 1.0)                  # autocorrelation time, in draws
         # thin only while at least KEEP_DRAWS x target draws stay (an early ESS is an underestimate:
@@ -454,14 +539,14 @@ def _run_to_ess(poly: ReducedPolytope, walker: HitAndRun, state, rng: np.random.
     return w, thin, steps, diag, diag_seconds
 
 
-def _diagnose(poly: ReducedPolytope, w: np.ndarray, rhat_limit: float, ess_limit: float | None) -> Diagnostics:
+def _diagnose(poly: ReducedPolytope | LocalPolytope, w: np.ndarray, rhat_limit: float, ess_limit: float | None) -> Diagnostics:
     """Bulk ESS and R-hat of every full-space variable of draws ``w`` (chains, draws, dim), in blocks."""
     n = poly.n_vars
     ess = np.full(n, np.nan)
     r = np.full(n, np.nan)
     for a in range(0, n, _VAR_BLOCK):
         idx = slice(a, min(a + _VAR_BLOCK, n))
-        ess[idx], r[idx] = ess_bulk_and_rhat(poly.x0[idx] + w @ poly.basis[idx].T)
+        ess[idx], r[idx] = ess_bulk_and_rhat(full_columns(poly, w, idx))
     limit = float(ESS_PER_CHAIN * w.shape[0] if ess_limit is None else ess_limit)
     live = np.isfinite(ess) & np.isfinite(r)
     min_ess = float(np.min(ess[live])) if live.any() else float("nan")

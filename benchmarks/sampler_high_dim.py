@@ -1,0 +1,183 @@
+"""Sampler designs at dimension ~400-1500: effective samples per second of the whole process, against peers.
+
+Every fneopt design runs as a user runs it, ``fneopt sample NET --ess E --time-limit B --stats-only --json``
+in its own process (start-up, hull, centre, rounding, sampling, diagnostics and output all counted),
+with its wall time and peak resident memory (``ru_maxrss``). Designs:
+
+- ``local``: coordinate hit-and-run along a sparse basis of local self-stress states, overrelaxed
+  (the default from 1000 force variables on), and ``local, no overrelax``;
+- ``dense``: along an orthonormal basis of the hull, ``--rounding none`` / ``dikin`` / ``covariance``.
+
+Per design: set-up seconds (hull, centre, rounding), ns per chain step (sampling time over all chain
+steps, burn-in included), steps per effective sample (all chains' steps after burn-in over the
+smallest bulk ESS of any force component), min ESS, max R-hat, ESS/s of the whole process and
+peak memory. Peers, on fneopt's dense reduced polytope ``G w <= h`` from the Chebyshev centre, get
+the wall time of fneopt's ``local`` run (``benchmarks/peers.py``): hopsy's coordinate hit-and-run
+(``hopsy.round`` only up to ``--round-max-dim``: PolyRound took 240 s at dimension 98 here) and
+polytopewalk's Dikin walk. The ratio lines compare ESS/s measured in the same run.
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/sampler_high_dim.py [--budget 120] [--ess 200]
+        [--cases jam1000,lmp1000-mu0.3,...] [--designs local,dense-none,...] [--no-peers]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKINGS = ROOT / "studies" / "results" / "eta_vs_mu" / "packings"
+
+#: case name -> (description, network source, model options for the CLI)
+CASES = {
+    "jam1000": ("jammed 2D N=1000, mu=0.3", ("scene", "--n", "1000", "--pressure", "1e-2", "--seed", "1"),
+                ["--mu", "0.3", "--pressure", "1e-2"]),
+    "lmp1000-mu0.3": ("LAMMPS 2D N=1000, mu=0.3", PACKINGS / "d2-n1000-p0.04-mu0.3-s1.json",
+                      ["--mu", "0.3", "--stress", "balanced"]),
+    "lmp1000-mu0.01": ("LAMMPS 2D N=1000, mu=0.01", PACKINGS / "d2-n1000-p0.04-mu0.01-s1.json",
+                       ["--mu", "0.01", "--stress", "balanced"]),
+    "lmp3d500-mu0.1": ("LAMMPS 3D N=500, mu=0.1", PACKINGS / "d3-n500-p0.04-mu0.1-s1.json",
+                       ["--mu", "0.1", "--stress", "balanced"]),
+    "jam5000": ("jammed 2D N=5000, frictionless", ("scene", "--n", "5000", "--pressure", "1e-2", "--seed", "1"),
+                ["--pressure", "1e-2"]),
+}
+#: design name -> extra CLI options
+DESIGNS = {
+    "local": ["--method", "local"],
+    "local-plain": ["--method", "local", "--overrelax", "0"],
+    "dense-none": ["--method", "dense", "--rounding", "none"],
+    "dense-dikin": ["--method", "dense", "--rounding", "dikin"],
+    "dense-covariance": ["--method", "dense", "--rounding", "covariance"],
+}
+
+
+def network_file(source, tmp: Path, name: str) -> Path:
+    """The case's network JSON: a study packing as stored, or a fresh ``fneopt scene jammed``."""
+    if isinstance(source, Path):
+        return source
+    out = tmp / f"{name}.json"
+    subprocess.run([sys.executable, "-m", "fneopt", "scene", "jammed", *source[1:], "--out", str(out)], check=True,
+                   capture_output=True)
+    return out
+
+
+def run_design(net: Path, model_opts: list[str], design: list[str], ess: float, budget: float, seed: int,
+               tmp: Path) -> dict:
+    """One ``fneopt sample`` process: its JSON summary plus wall seconds and peak memory."""
+    cmd = [sys.executable, "-m", "fneopt", "sample", str(net), *model_opts, *design, "--ess", str(ess),
+           "--time-limit", str(budget), "--seed", str(seed), "--stats-only", "--no-progress", "--json",
+           "--out", str(tmp / "s.npz")]
+    with open(tmp / "s.json", "w+") as log:
+        start = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.DEVNULL)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - start
+        log.seek(0)
+        text = log.read()
+    if status:
+        return {"error": text.strip()[-300:] or f"exit {status}", "wall": wall}
+    s = json.loads(text)
+    t = s["timings"]
+    chains = s["chains"]
+    all_steps = chains * (s["steps_per_chain"] + s["burn_in"])
+    rounding_steps = chains * ((s.get("rounding") or {}).get("pilot_steps") or 0)
+    return {"dim": s["dimension"], "wall": wall, "setup": t["reduce"] + t["centre"] + t["rounding"],
+            "ns_per_step": 1e9 * t["sampling"] / max(all_steps + rounding_steps, 1),
+            "steps_per_ess": chains * s["steps_per_chain"] / max(s["min_ess"], 1e-300),
+            "min_ess": s["min_ess"], "max_rhat": s["max_rhat"], "ess_per_s": s["min_ess"] / wall,
+            "peak_gib": usage.ru_maxrss / 2 ** 20, "residual": s["max_residual"],
+            "local": (s.get("local_basis") or {})}
+
+
+def run_peers(net: Path, model_opts: list[str], seconds: float, seed: int, round_max_dim: int) -> list[dict]:
+    """hopsy (plain; rounded up to ``round_max_dim``) and polytopewalk Dikin on the same polytope and wall time."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import argparse as _ap
+
+    from peers import run_hopsy, run_polytopewalk
+
+    from fneopt.center import chebyshev_center
+    from fneopt.commands.common import add_model_options, load, model_from_args
+    from fneopt.polytope import reduce
+
+    parser = _ap.ArgumentParser()
+    add_model_options(parser)
+    args = parser.parse_args(model_opts)
+    model = model_from_args(args, load(str(net)))
+    poly = reduce(model)
+    if len(poly.cones):
+        return [{"sampler": "peers", "note": "second-order cones: hopsy and polytopewalk sample polytopes only"}]
+    start = chebyshev_center(model, reduced=poly).w
+    rows = []
+    for label, fn, kw in (("hopsy", run_hopsy, {}), ("hopsy + round", run_hopsy, {"rounded": True}),
+                          ("polytopewalk dikin", run_polytopewalk, {"walk": "dikin"})):
+        if kw.get("rounded") and poly.dim > round_max_dim:
+            rows.append({"sampler": label, "note": f"skipped above dimension {round_max_dim}"})
+            continue
+        try:
+            rows.append(fn(poly, start, seconds, seed, **kw))
+        except Exception as exc:  # one failing peer must not stop the table
+            rows.append({"sampler": label, "note": f"failed: {type(exc).__name__}: {exc}"})
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--budget", type=float, default=120.0, help="--time-limit of every fneopt run (seconds)")
+    ap.add_argument("--ess", type=float, default=200.0, help="ESS target (default 200)")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, from {', '.join(CASES)}")
+    ap.add_argument("--designs", default=",".join(DESIGNS), help=f"comma-separated, from {', '.join(DESIGNS)}")
+    ap.add_argument("--no-peers", action="store_true", help="fneopt designs only")
+    ap.add_argument("--round-max-dim", type=int, default=100, help="hopsy.round only up to this dimension")
+    args = ap.parse_args()
+    print(f"fneopt: whole process to ESS {args.ess:g} / R-hat 1.01 or --time-limit {args.budget:g} s; "
+          f"peers: the wall time of fneopt's local run", flush=True)
+    head = (f"{'case':28s} {'dim':>5s} {'design':22s} {'setup s':>8s} {'ns/step':>8s} {'steps/ESS':>10s} "
+            f"{'min ESS':>8s} {'R-hat':>6s} {'wall s':>7s} {'ESS/s':>8s} {'GiB':>5s}")
+    print(head, flush=True)
+    with tempfile.TemporaryDirectory() as tmpdir:
+        tmp = Path(tmpdir)
+        for name in args.cases.split(","):
+            label, source, model_opts = CASES[name]
+            net = network_file(source, tmp, name)
+            results = {}
+            for design in args.designs.split(","):
+                r = run_design(net, model_opts, DESIGNS[design], args.ess, args.budget, args.seed, tmp)
+                results[design] = r
+                if "error" in r:
+                    print(f"{label:28s} {'':>5s} {design:22s} failed after {r['wall']:.0f} s: {r['error']}", flush=True)
+                    continue
+                print(f"{label:28s} {r['dim']:5d} {design:22s} {r['setup']:8.1f} {r['ns_per_step']:8.0f} "
+                      f"{r['steps_per_ess']:10.3g} {r['min_ess']:8.1f} {r['max_rhat']:6.3f} {r['wall']:7.1f} "
+                      f"{r['ess_per_s']:8.3f} {r['peak_gib']:5.2f}", flush=True)
+                if r["local"]:
+                    b = r["local"]
+                    print(f"{'':28s} {'':5s}   local basis: {b['local']} local states + {b['remainder']} remainder, "
+                          f"mean support {b['mean_support']:.0f}, condition {b['condition']:.3g}, "
+                          f"{b['seconds']:.1f} s", flush=True)
+            ok = {d: r for d, r in results.items() if "error" not in r}
+            if not ok:
+                continue
+            best = max(ok, key=lambda d: ok[d]["ess_per_s"])
+            if args.no_peers:
+                continue
+            seconds = ok.get("local", ok[best])["wall"]
+            for p in run_peers(net, model_opts, seconds, args.seed, args.round_max_dim):
+                if "note" in p and "min_ess" not in p:
+                    print(f"{label:28s} {'':>5s} {p['sampler']:22s} {p['note']}", flush=True)
+                    continue
+                ratio = ok[best]["ess_per_s"] / p["ess_per_s"] if p["ess_per_s"] > 0 else float("inf")
+                print(f"{label:28s} {p['dim']:5d} {p['sampler']:22s} {p['setup_s']:8.1f} {p['ns_per_step']:8.0f} "
+                      f"{'':>10s} {p['min_ess']:8.1f} {p['max_rhat']:6.3f} {p['setup_s'] + p['seconds']:7.1f} "
+                      f"{p['ess_per_s']:8.3f} {'':>5s}  fneopt {best} / this: {ratio:.1f}x", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,161 @@
+"""The local (sparse) basis of the affine hull and the coordinate walk along it."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy import stats
+
+from fneopt.errors import ModelError
+from fneopt.model import build_model
+from fneopt.polytope import affine_hull, find_implicit_equalities, hull_equalities, linear_form
+from fneopt.sampling.diagnostics import MixingWarning
+from fneopt.sampling.local_basis import LOCAL_RESIDUAL, local_null_basis, reduce_local
+from fneopt.sampling.sampler import sample
+from fneopt.scenes.jammed import jammed
+from fneopt.solve import ConicProblem
+
+#: every draw satisfies the constraints to this (scaled variables, absolute)
+SAMPLE_TOL = 1e-9
+#: KS tests: family-wise significance, split over the marginals tested (Bonferroni)
+KS_ALPHA = 0.01
+#: two samplers of the same set agree on a per-contact mean / standard deviation within this many standard errors
+AGREE_SE = 5.0
+
+
+def _quiet(target, n=None, **options):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MixingWarning)
+        return sample(target, n, **options)
+
+
+
+def _projector_gap(B1: np.ndarray, B2: np.ndarray) -> float:
+    """Largest principal-angle sine between the column spaces of two bases."""
+    Q1 = np.linalg.qr(B1)[0]
+    Q2 = np.linalg.qr(B2)[0]
+    return float(np.linalg.norm(Q1 - Q2 @ (Q2.T @ Q1), 2))
+
+
+@pytest.mark.parametrize("mu", [None, 0.5])
+def test_local_basis_spans_the_hull_null_space(mu):
+    model = build_model(jammed(300, 2, pressure=1e-2, seed=3), mu=mu)
+    form = linear_form(model)
+    eqs = hull_equalities(form, find_implicit_equalities(form))
+    lb = local_null_basis(eqs.A_hull)
+    _, dense = affine_hull(eqs.A_hull, eqs.b_hull, np.zeros(form.n_vars), method="dense")
+    assert lb.dim == dense.shape[1]
+    assert lb.residual <= LOCAL_RESIDUAL
+    assert _projector_gap(lb.basis.toarray(), dense) < 1e-8
+    assert np.isfinite(lb.condition) and lb.condition < 1e4
+    # local states are supported in one window: far fewer entries than a dense column
+    if lb.local:
+        assert np.median(lb.support[:lb.local]) < 0.5 * form.n_vars
+
+
+def test_local_basis_of_a_hyperstatic_packing_is_mostly_local():
+    model = build_model(jammed(300, 2, pressure=1e-2, seed=3), mu=0.5)
+    poly = reduce_local(model)
+    info = poly.local.as_dict()
+    assert info["local"] >= 0.7 * info["dimension"]
+    sup = poly.local.support[:poly.local.local]
+    assert np.median(sup) <= 200, np.median(sup)
+
+
+def test_dependent_and_zero_rows_are_allowed():
+    rng = np.random.default_rng(0)
+    A = sp.random(30, 80, density=0.08, random_state=1, format="csr")
+    A = sp.vstack([A, A[:5] * 2.0, sp.csr_matrix((3, 80))], format="csr")
+    lb = local_null_basis(A)
+    _, dense = affine_hull(A, np.zeros(A.shape[0]), rng.standard_normal(80), method="dense")
+    assert lb.dim == dense.shape[1] == 80 - np.linalg.matrix_rank(A.toarray())
+    assert _projector_gap(lb.basis.toarray(), dense) < 1e-8
+
+
+def _moments_agree(a, b) -> None:
+    """Per-variable means and standard deviations of two runs within AGREE_SE standard errors (ESS-based)."""
+    xa, xb = a.x, b.x
+    ea, eb = a.diagnostics.ess, b.diagnostics.ess
+    sa, sb = xa.std(axis=0), xb.std(axis=0)
+    live = (sa > 1e-9) & (sb > 1e-9) & np.isfinite(ea) & np.isfinite(eb)
+    se_mean = np.sqrt(sa ** 2 / ea + sb ** 2 / eb)
+    z_mean = np.abs(xa.mean(axis=0) - xb.mean(axis=0))[live] / se_mean[live]
+    # the standard deviation's standard error, about sd / sqrt(2 ESS) for near-normal marginals
+    se_sd = np.sqrt(sa ** 2 / (2 * ea) + sb ** 2 / (2 * eb))
+    z_sd = np.abs(sa - sb)[live] / se_sd[live]
+    assert z_mean.max() < AGREE_SE, f"means differ by {z_mean.max():.1f} standard errors"
+    assert z_sd.max() < AGREE_SE, f"standard deviations differ by {z_sd.max():.1f} standard errors"
+
+
+@pytest.mark.parametrize("mu", [None, 0.5], ids=["frictionless", "mu=0.5"])
+def test_local_and_dense_walks_agree_on_a_100_disk_packing(mu):
+    model = build_model(jammed(100, 2, pressure=1e-2, seed=3), mu=mu)
+    local = _quiet(model, seed=1, ess=100, method="local")
+    dense = _quiet(model, seed=2, ess=100, method="dense")
+    assert local.summary()["method"] == "local" and dense.summary()["method"] == "dense"
+    assert local.diagnostics.min_ess >= 100 and dense.diagnostics.min_ess >= 100
+    _moments_agree(local, dense)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mu", [None, 0.5], ids=["frictionless", "mu=0.5"])
+def test_local_and_dense_walks_agree_on_a_300_disk_packing(mu):
+    model = build_model(jammed(300, 2, pressure=1e-2, seed=3), mu=mu)
+    local = _quiet(model, seed=1, ess=200, method="local")
+    dense = _quiet(model, seed=2, ess=200, method="dense")
+    assert local.diagnostics.min_ess >= 200 and dense.diagnostics.min_ess >= 200
+    _moments_agree(local, dense)
+
+
+def test_local_draws_balance_and_lie_inside_certified_bounds():
+    from fneopt.sweep.engine import certified_bounds
+    from fneopt.sweep.selection import Selection
+
+    model = build_model(jammed(300, 2, pressure=1e-2, seed=3), mu=0.5)
+    res = _quiet(model, 2000, seed=4, method="local")
+    viol = res.max_violation()
+    assert max(viol.values()) <= SAMPLE_TOL
+    fn, ft = res.fn(), res.ft()
+    ids = np.random.default_rng(5).choice(model.network.contact_id, 50, replace=False)
+    bounds = certified_bounds(model, selection=Selection(contacts=tuple(int(c) for c in ids))).table
+    slack = 1e-6 * float(np.mean(fn[:, model.network.contact_id]))
+    for cid in ids:
+        lo, hi = bounds.loc[(int(cid), "n"), ["min", "max"]]
+        assert fn[:, cid].min() >= lo - slack and fn[:, cid].max() <= hi + slack
+        lo, hi = bounds.loc[(int(cid), "t"), ["min", "max"]]
+        assert ft[:, cid, 0].min() >= lo - slack and ft[:, cid, 0].max() <= hi + slack
+
+
+@pytest.mark.parametrize("overrelax", [0, 16])
+def test_simplex_marginals_are_beta_with_the_local_basis(overrelax):
+    n = 8
+    simplex = ConicProblem.from_arrays(A_eq=np.ones((1, n)), b_eq=[1.0], lb=np.zeros(n))
+    # thinned past an overrelaxation cycle (16 sweeps of 7 axes): draws about independent (the ESS is checked)
+    res = sample(simplex, 2000, seed=20250, chains=4, thin=480, method="local", overrelax=overrelax)
+    assert res.summary()["method"] == "local" and res.overrelax == overrelax
+    assert res.diagnostics.min_ess > 0.5 * 2000
+    assert res.poly.local.local == n - 1      # differences of two coordinates, all local
+    for k in range(n):
+        p = stats.kstest(res.x[:, k], stats.beta(1, n - 1).cdf).pvalue
+        assert p > KS_ALPHA / n, f"marginal {k}: KS p = {p:.2e}"
+
+
+def test_local_walk_on_cones_agrees_with_the_dense_walk():
+    model = build_model(jammed(40, 3, pressure=1e-2, seed=2), mu=0.5)
+    local = _quiet(model, seed=1, ess=100, method="local")
+    dense = _quiet(model, seed=2, ess=100, method="dense")
+    assert local.max_violation()["cone"] <= SAMPLE_TOL
+    _moments_agree(local, dense)
+
+
+def test_local_method_refuses_dense_only_options():
+    simplex = ConicProblem.from_arrays(A_eq=np.ones((1, 4)), b_eq=[1.0], lb=np.zeros(4))
+    with pytest.raises(ModelError, match="method 'local'"):
+        sample(simplex, 10, seed=1, method="local", rounding="dikin")
+    with pytest.raises(ModelError, match="method 'local'"):
+        sample(simplex, 10, seed=1, method="local", direction="random")
+    with pytest.raises(ModelError, match="method must be"):
+        sample(simplex, 10, seed=1, method="sparse")
