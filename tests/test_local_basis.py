@@ -144,11 +144,25 @@ def test_simplex_marginals_are_beta_with_the_local_basis(overrelax):
 
 
 def test_local_walk_on_cones_agrees_with_the_dense_walk():
-    model = build_model(jammed(40, 3, pressure=1e-2, seed=2), mu=0.5)
+    model = build_model(jammed(12, 3, pressure=1e-2, seed=2), mu=0.5)
     local = _quiet(model, seed=1, ess=100, method="local")
     dense = _quiet(model, seed=2, ess=100, method="dense")
     assert local.max_violation()["cone"] <= SAMPLE_TOL
     _moments_agree(local, dense)
+
+
+def test_cone_marginals_are_exact_with_the_local_walk():
+    # uniform in the solid cone ||x_t|| <= mu x0 <= mu: x0 ~ Beta(3, 1), (|x_t| / (mu x0))^2 ~ U(0, 1)
+    mu = 0.7
+    cone = ConicProblem(A_eq=sp.csr_matrix((0, 3)), b_eq=np.zeros(0), G=sp.csr_matrix((0, 3)), h=np.zeros(0),
+                        lb=np.full(3, -np.inf), ub=np.array([1.0, np.inf, np.inf]),
+                        soc_normal=np.array([0]), soc_tangent=np.array([[1, 2]]), mu=mu)
+    res = sample(cone, 2000, seed=5, chains=4, thin=48, method="local")
+    assert res.summary()["method"] == "local"
+    assert stats.kstest(res.x[:, 0], stats.beta(3, 1).cdf).pvalue > KS_ALPHA / 2
+    radial = (np.linalg.norm(res.x[:, 1:], axis=1) / (mu * res.x[:, 0])) ** 2
+    assert stats.kstest(radial, stats.uniform.cdf).pvalue > KS_ALPHA / 2
+    assert res.max_violation()["cone"] <= SAMPLE_TOL
 
 
 def test_local_method_refuses_dense_only_options():

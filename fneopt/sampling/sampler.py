@@ -62,6 +62,8 @@ KEEP_DRAWS = 4.0
 MAX_GROWTH = 4.0
 #: with ``ess=N``: default cap on recorded draws (all chains, at the base thinning)
 MAX_SAMPLES = 2_000_000
+#: variables of smallest ESS named in the summary
+SLOWEST = 5
 #: rows (draws) per block when forces are computed from the reduced coordinates
 _ROW_BLOCK = 4096
 #: variables per block of the diagnostics
@@ -191,6 +193,22 @@ class SampleResult:
                 cone = max(cone, float(np.max(xt - form.mu * x[:, form.cone_normal], initial=0.0)))
         return {"equality": eq, "inequality": lin, "cone": cone}
 
+    def slowest(self, count: int = SLOWEST) -> list[dict[str, Any]]:
+        """The ``count`` variables of smallest bulk ESS: contact id and component (or index), ESS, R-hat."""
+        ess, rhat = self.diagnostics.ess, self.diagnostics.rhat
+        order = [int(v) for v in np.argsort(np.where(np.isfinite(ess), ess, np.inf))[:count] if np.isfinite(ess[v])]
+        out = []
+        for v in order:
+            row: dict[str, Any] = {"ess": float(ess[v]), "rhat": float(rhat[v])}
+            if self.model is not None:
+                m = self.model.n_contacts
+                row.update(contact=int(self.model.network.contact_id[v % m]),
+                           component=self.model.component_names[v // m])
+            else:
+                row["variable"] = v
+            out.append(row)
+        return out
+
     def summary(self) -> dict[str, Any]:
         d = self.diagnostics
         out: dict[str, Any] = {
@@ -215,6 +233,7 @@ class SampleResult:
             "seconds": self.seconds,
             "timings": dict(self.timings),
             "max_violation": self.max_violation(),
+            "slowest": self.slowest(),
         }
         if self.center is not None:
             out["center_radius"] = self.center.radius
