@@ -108,7 +108,7 @@ def run_peers(net: Path, model_opts: list[str], seconds: float, seed: int, round
 
     parser = _ap.ArgumentParser()
     add_model_options(parser)
-    args = parser.parse_args(model_opts)
+    args = parser.parse_args([str(net), *model_opts])
     model = model_from_args(args, load(str(net)))
     poly = reduce(model)
     if len(poly.cones):
@@ -136,6 +136,8 @@ def main() -> None:
     ap.add_argument("--designs", default=",".join(DESIGNS), help=f"comma-separated, from {', '.join(DESIGNS)}")
     ap.add_argument("--no-peers", action="store_true", help="fneopt designs only")
     ap.add_argument("--round-max-dim", type=int, default=100, help="hopsy.round only up to this dimension")
+    ap.add_argument("--peer-seconds", type=float, default=None,
+                    help="peers' wall time when no fneopt design runs (--designs '')")
     args = ap.parse_args()
     print(f"fneopt: whole process to ESS {args.ess:g} / R-hat 1.01 or --time-limit {args.budget:g} s; "
           f"peers: the wall time of fneopt's local run", flush=True)
@@ -148,7 +150,7 @@ def main() -> None:
             label, source, model_opts = CASES[name]
             net = network_file(source, tmp, name)
             results = {}
-            for design in args.designs.split(","):
+            for design in filter(None, args.designs.split(",")):
                 r = run_design(net, model_opts, DESIGNS[design], args.ess, args.budget, args.seed, tmp)
                 results[design] = r
                 if "error" in r:
@@ -163,20 +165,21 @@ def main() -> None:
                           f"mean support {b['mean_support']:.0f}, condition {b['condition']:.3g}, "
                           f"{b['seconds']:.1f} s", flush=True)
             ok = {d: r for d, r in results.items() if "error" not in r}
-            if not ok:
+            if args.no_peers or not (ok or args.peer_seconds):
                 continue
-            best = max(ok, key=lambda d: ok[d]["ess_per_s"])
-            if args.no_peers:
-                continue
-            seconds = ok.get("local", ok[best])["wall"]
+            best = max(ok, key=lambda d: ok[d]["ess_per_s"]) if ok else None
+            seconds = ok.get("local", ok[best])["wall"] if ok else args.peer_seconds
             for p in run_peers(net, model_opts, seconds, args.seed, args.round_max_dim):
                 if "note" in p and "min_ess" not in p:
                     print(f"{label:28s} {'':>5s} {p['sampler']:22s} {p['note']}", flush=True)
                     continue
-                ratio = ok[best]["ess_per_s"] / p["ess_per_s"] if p["ess_per_s"] > 0 else float("inf")
-                print(f"{label:28s} {p['dim']:5d} {p['sampler']:22s} {p['setup_s']:8.1f} {p['ns_per_step']:8.0f} "
-                      f"{'':>10s} {p['min_ess']:8.1f} {p['max_rhat']:6.3f} {p['setup_s'] + p['seconds']:7.1f} "
-                      f"{p['ess_per_s']:8.3f} {'':>5s}  fneopt {best} / this: {ratio:.1f}x", flush=True)
+                line = (f"{label:28s} {p['dim']:5d} {p['sampler']:22s} {p['setup_s']:8.1f} {p['ns_per_step']:8.0f} "
+                        f"{'':>10s} {p['min_ess']:8.1f} {p['max_rhat']:6.3f} {p['setup_s'] + p['seconds']:7.1f} "
+                        f"{p['ess_per_s']:8.3f}")
+                if best is not None:
+                    ratio = ok[best]["ess_per_s"] / p["ess_per_s"] if p["ess_per_s"] > 0 else float("inf")
+                    line += f"        fneopt {best} / this: {ratio:.1f}x"
+                print(line + (f"  ({p['note']})" if "note" in p else ""), flush=True)
 
 
 if __name__ == "__main__":

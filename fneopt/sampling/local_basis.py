@@ -184,11 +184,12 @@ def local_null_basis(A: sp.spmatrix, sizes: tuple[int, ...] = WINDOW_SIZES, rows
 
 
 def _distinct(states: list[tuple[np.ndarray, np.ndarray]]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """One state per support (overlapping windows find the same state of one cluster again)."""
+    """Each state once (overlapping windows find the same state of one cluster again): same support and
+    the same values up to scale (to 1e-9)."""
     seen: set[bytes] = set()
     out = []
     for idx, vals in states:
-        key = idx.tobytes()
+        key = idx.tobytes() + np.round(vals / vals[np.argmax(np.abs(vals))], 9).tobytes()
         if key not in seen:
             seen.add(key)
             out.append((idx, vals))

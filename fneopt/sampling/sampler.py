@@ -521,12 +521,18 @@ def _run_to_ess(poly: ReducedPolytope | LocalPolytope, walker: HitAndRun | Spars
     steps = 0
     diag_seconds = 0.0
     new = per_chain
+    seconds_per_step = None
     while True:
         n_steps = min(new * thin, max_steps - steps)
+        if deadline is not None and seconds_per_step is not None:
+            # the round ends near the deadline (at least one draw): a time limit is a promise
+            n_steps = min(n_steps, max(int((deadline - time.perf_counter()) / seconds_per_step), thin))
         n_steps -= n_steps % thin
         if n_steps <= 0:
             break
+        t_round = time.perf_counter()
         w = np.concatenate([w, walker.run(state, n_steps, thin, rng)], axis=1)
+        seconds_per_step = (time.perf_counter() - t_round) / n_steps
         steps += n_steps
         td = time.perf_counter()
         diag = _diagnose(poly, w, rhat_limit, target)
