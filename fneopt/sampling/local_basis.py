@@ -51,6 +51,7 @@ from fneopt.polytope import (
     hull_equalities,
     linear_form,
 )
+from fneopt.sampling.rounding import damped_newton
 from fneopt.solve import SolverOptions
 
 #: variables per window, one pass per size (the last pass's windows bound the dense SVDs: ~0.05 s each)
@@ -512,25 +513,13 @@ def analytic_centre_sparse(poly: LocalPolytope, w_start: np.ndarray, max_iter: i
     ModelError
         ``w_start`` is not strictly inside.
     """
-    w = np.asarray(w_start, dtype=float).copy()
-    value, grad, hess = _sparse_barrier(poly, w)
-    if not np.isfinite(value):
-        raise ModelError("the hull point from the implicit-equality search is not strictly inside the set")
-    eye = sp.identity(len(w), format="csc")
-    for _ in range(max_iter):
+    eye = sp.identity(len(w_start), format="csc")
+
+    def newton_step(hess: sp.spmatrix, grad: np.ndarray) -> np.ndarray:
         reg = 1e-12 * max(float(hess.diagonal().mean()), 1e-300)
-        step = -scipy.sparse.linalg.spsolve(hess + reg * eye, grad)
-        decrement = float(-grad @ step)
-        if not decrement > tol:
-            break
-        a = 1.0
-        while a > 1e-12:
-            trial = _sparse_barrier(poly, w + a * step)
-            if trial[0] <= value - 0.25 * a * decrement:
-                break
-            a *= 0.5
-        else:
-            break
-        w = w + a * step
-        value, grad, hess = trial
-    return w
+        return -scipy.sparse.linalg.spsolve(hess + reg * eye, grad)
+
+    try:
+        return damped_newton(lambda w: _sparse_barrier(poly, w), w_start, newton_step, max_iter, tol)[0]
+    except ValueError:
+        raise ModelError("the hull point from the implicit-equality search is not strictly inside the set") from None

@@ -28,7 +28,9 @@ Any fixed invertible ``T`` keeps the uniform measure, so the main run (after the
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -173,25 +175,32 @@ def _barrier(poly: ReducedPolytope, w: np.ndarray) -> tuple[float, np.ndarray, n
     return value, grad, hess
 
 
-def analytic_center(poly: ReducedPolytope, w_start: np.ndarray, max_iter: int = 100, tol: float = 1e-10
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Minimiser of the logarithmic barrier by damped Newton from a strictly feasible ``w_start``.
+def damped_newton(barrier: Callable[[np.ndarray], tuple[float, np.ndarray, Any]], w_start: np.ndarray,
+                  newton_step: Callable[[Any, np.ndarray], np.ndarray], max_iter: int, tol: float
+                  ) -> tuple[np.ndarray, Any]:
+    """Minimise a barrier by damped Newton (backtracking to a quarter of the predicted decrease).
 
-    Returns the analytic centre and the barrier Hessian there (dim x dim).
+    ``barrier(w)`` returns value, gradient and Hessian (value ``inf`` outside); ``newton_step(hess, grad)``
+    solves ``hess step = -grad``. Stops when the Newton decrement is below ``tol``. Returns the
+    minimiser and the Hessian there.
+
+    Raises
+    ------
+    ValueError
+        ``w_start`` is not strictly inside.
     """
     w = np.asarray(w_start, dtype=float).copy()
-    value, grad, hess = _barrier(poly, w)
+    value, grad, hess = barrier(w)
     if not np.isfinite(value):
         raise ValueError("the analytic-centre start is not strictly inside")
     for _ in range(max_iter):
-        reg = 1e-14 * max(float(np.trace(hess)) / max(len(w), 1), 1e-300)
-        step = -np.linalg.solve(hess + reg * np.eye(len(w)), grad)
+        step = newton_step(hess, grad)
         decrement = float(-grad @ step)
-        if decrement < tol:
+        if not decrement >= tol:
             break
         a = 1.0
         while a > 1e-12:
-            trial = _barrier(poly, w + a * step)
+            trial = barrier(w + a * step)
             if trial[0] <= value - 0.25 * a * decrement:
                 break
             a *= 0.5
@@ -200,6 +209,19 @@ def analytic_center(poly: ReducedPolytope, w_start: np.ndarray, max_iter: int = 
         w = w + a * step
         value, grad, hess = trial
     return w, hess
+
+
+def analytic_center(poly: ReducedPolytope, w_start: np.ndarray, max_iter: int = 100, tol: float = 1e-10
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Minimiser of the logarithmic barrier by damped Newton from a strictly feasible ``w_start``.
+
+    Returns the analytic centre and the barrier Hessian there (dim x dim).
+    """
+    def newton_step(hess: np.ndarray, grad: np.ndarray) -> np.ndarray:
+        reg = 1e-14 * max(float(np.trace(hess)) / max(len(grad), 1), 1e-300)
+        return -np.linalg.solve(hess + reg * np.eye(len(grad)), grad)
+
+    return damped_newton(lambda w: _barrier(poly, w), w_start, newton_step, max_iter, tol)
 
 
 def dikin_rounding(poly: ReducedPolytope, w_start: np.ndarray) -> Rounding:
