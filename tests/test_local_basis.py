@@ -173,3 +173,17 @@ def test_local_method_refuses_dense_only_options():
         sample(simplex, 10, seed=1, method="local", direction="random")
     with pytest.raises(ModelError, match="method must be"):
         sample(simplex, 10, seed=1, method="sparse")
+
+
+def test_auto_method_rule():
+    from fneopt.sampling.sampler import LOCAL_FROM_VARIABLES, choose_method
+
+    big2d = build_model(jammed(300, 2, pressure=1e-2, seed=3), mu=0.5)
+    small = build_model(jammed(100, 2, pressure=1e-2, seed=3))
+    cones = build_model(jammed(200, 3, pressure=1e-2, seed=2), mu=0.5)
+    assert big2d.n_vars >= LOCAL_FROM_VARIABLES > small.n_vars and cones.n_vars >= LOCAL_FROM_VARIABLES
+    assert choose_method(big2d, "auto", "auto", "coordinate") == "local"
+    assert choose_method(big2d, "auto", "dikin", "coordinate") == "dense"     # a rounding asked for
+    assert choose_method(small, "auto", "auto", "coordinate") == "dense"
+    assert choose_method(cones, "auto", "auto", "coordinate") == "dense"
+    assert choose_method(cones, "local", "auto", "coordinate") == "local"

@@ -266,7 +266,7 @@ def full_columns(poly: ReducedPolytope | LocalPolytope, w: np.ndarray, index: np
 
 def choose_method(target: Target, method: str, rounding: str, direction: str) -> str:
     """``local`` or ``dense`` for ``method``: ``auto`` is ``local`` from :data:`LOCAL_FROM_VARIABLES` variables on,
-    unless a rounding or random directions (dense-only options) were asked for.
+    without second-order cones, unless a rounding or random directions (dense-only options) were asked for.
 
     Raises
     ------
@@ -280,7 +280,9 @@ def choose_method(target: Target, method: str, rounding: str, direction: str) ->
         raise ModelError("method 'local' walks coordinate axes of the local basis without rounding: "
                          "use rounding='none' or 'auto' and direction='coordinate', or method='dense'")
     if method == "auto":
-        return "local" if target.n_vars >= LOCAL_FROM_VARIABLES and not dense_only else "dense"
+        # second-order cones: on small 3D packings the dense walk mixed better (not yet measured at size)
+        cones = len(np.asarray(target.soc_normal).reshape(-1)) > 0
+        return "local" if target.n_vars >= LOCAL_FROM_VARIABLES and not dense_only and not cones else "dense"
     return method
 
 
