@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import time
 import warnings
+from collections.abc import Callable
 
 import numpy as np
 
@@ -88,6 +89,19 @@ def _result(sampler: str, poly: ReducedPolytope, w: np.ndarray, *, setup_s: floa
             "ess_per_s": ess / total if total > 0 else float("nan"), **extra}
 
 
+def _calibrate(run: Callable[[int], object], seconds: float) -> tuple[float, int]:
+    """Warm-up runs of 1, 2, 4, ... draws until they took :data:`CALIBRATION_SHARE` of ``seconds``: (seconds, draws)."""
+    warm, n_warm, n = 0.0, 0, 1
+    while True:
+        t0 = time.perf_counter()
+        run(n)
+        warm += time.perf_counter() - t0
+        n_warm += n
+        if warm >= CALIBRATION_SHARE * seconds:
+            return warm, n_warm
+        n *= 2
+
+
 def _too_short(n: int, per_step_s: float, seconds: float, warm: float) -> str:
     """The ``note`` of a peer whose remaining budget reaches only ``n`` < :data:`MIN_DRAWS` draws per chain."""
     return (f"not run: {per_step_s:.3g} s per kept draw and chain leaves {n} draws per chain in the "
@@ -144,15 +158,7 @@ def run_hopsy(poly: ReducedPolytope, start_w: np.ndarray, seconds: float, seed: 
     mcs, rngs = hopsy.setup(problem, seed, n_chains=chains, proposal=hopsy.UniformCoordinateHitAndRunProposal)
     thin = poly.dim
 
-    warm, n_warm, n = 0.0, 0, 1
-    while True:
-        t0 = time.perf_counter()
-        hopsy.sample(mcs, rngs, n_samples=n, thinning=thin)
-        warm += time.perf_counter() - t0
-        n_warm += n
-        if warm >= CALIBRATION_SHARE * seconds:
-            break
-        n *= 2
+    warm, n_warm = _calibrate(lambda n: hopsy.sample(mcs, rngs, n_samples=n, thinning=thin), seconds)
     per_step = warm / (chains * n_warm * thin)
     n_draws = int((seconds - warm) / (chains * thin * per_step))
     name = "hopsy CHR" + (" + hopsy.round" if rounded else "")
@@ -216,15 +222,8 @@ def run_polytopewalk(poly: ReducedPolytope, start_w: np.ndarray, seconds: float,
     x0 = np.ascontiguousarray(start_w, dtype=float)
     seeds = _chain_seeds(seed, chains + 1)
 
-    warm, n_warm, n = 0.0, 0, 1
-    while True:
-        t0 = time.perf_counter()
-        walker.generateCompleteWalk(n, x0.copy(), G, h, burnin=0, thin=1, seed=seeds[-1])
-        warm += time.perf_counter() - t0
-        n_warm += n
-        if warm >= CALIBRATION_SHARE * seconds:
-            break
-        n *= 2
+    warm, n_warm = _calibrate(lambda n: walker.generateCompleteWalk(n, x0.copy(), G, h, burnin=0, thin=1,
+                                                                    seed=seeds[-1]), seconds)
     per_step = warm / n_warm
     n_steps = int((seconds - warm) / (chains * per_step))
     if n_steps < MIN_DRAWS:

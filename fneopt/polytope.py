@@ -367,6 +367,10 @@ class ReducedPolytope:
         """Full-space scaled variables of reduced points ``w`` (shape (..., dim) -> (..., n))."""
         return self.x0 + np.asarray(w) @ self.basis.T
 
+    def full_columns(self, w: np.ndarray, index: np.ndarray | slice) -> np.ndarray:
+        """Full-space variables ``index`` of reduced points ``w`` (..., dim) -> (..., len(index))."""
+        return self.x0[index] + np.asarray(w) @ self.basis[index].T
+
     def to_reduced(self, x: np.ndarray) -> np.ndarray:
         """Orthogonal projection of full-space points onto hull coordinates."""
         return (np.asarray(x) - self.x0) @ self.basis
@@ -569,6 +573,14 @@ class RowSpace:
         """Dimension of ``null(A)``: ``n - m + (dependent rows)``."""
         return min(max(self.n - self.m, 0) + self.n_dependent, self.n)
 
+    def project_null(self, X: np.ndarray) -> np.ndarray:
+        """``X`` (n x r) projected onto ``null(A)`` in place, ``X - A_s^T K^-1 A_s X`` (blocks of columns)."""
+        if self.m:
+            for j in range(0, X.shape[1], HULL_BLOCK):
+                block = X[:, j:j + HULL_BLOCK]
+                block -= self.AsT @ self.lu.solve(np.asarray(self.As @ block))
+        return X
+
     def project_point(self, point: np.ndarray, sweeps: int = 3) -> np.ndarray:
         """``point`` moved onto ``{A x = b}`` (orthogonally, to rounding after a few sweeps)."""
         point = np.array(point, dtype=float)
@@ -625,13 +637,8 @@ def sparse_affine_hull(A: sp.spmatrix, b: np.ndarray, point: np.ndarray, seed: i
     rows = RowSpace(A, b)
     if rows.m == 0:
         return np.array(point, dtype=float), np.eye(n)
-    As, AsT, lu = rows.As, rows.AsT, rows.lu
-
-    def project(X: np.ndarray) -> np.ndarray:
-        for j in range(0, X.shape[1], HULL_BLOCK):
-            block = X[:, j:j + HULL_BLOCK]
-            block -= AsT @ lu.solve(np.asarray(As @ block))
-        return X
+    As = rows.As
+    project = rows.project_null
 
     point = rows.project_point(point)
     k_expected = rows.null_dimension

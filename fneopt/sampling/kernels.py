@@ -145,6 +145,17 @@ def _linear_chord(Dj, sc, buf):  # pragma: no cover - compiled
     return hi, lo
 
 
+@njit(cache=True, nogil=True)
+def _record(out, w, rec):  # pragma: no cover - compiled
+    """Copy every chain's point into record ``rec`` of ``out`` (C, n_rec, dim) while there is room."""
+    if rec < out.shape[1]:
+        for c in range(w.shape[0]):
+            for d in range(w.shape[1]):
+                out[c, rec, d] = w[c, d]
+        rec += 1
+    return rec
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def coordinate_block(w, s, y, Tt, D, E, G, h, xn0, Bn, xt0, Bt, mu, u, steps, refresh, done, record_every,
                      out, rec):  # pragma: no cover - compiled
@@ -176,7 +187,6 @@ def coordinate_block(w, s, y, Tt, D, E, G, h, xn0, Bn, xt0, Bt, mu, u, steps, re
     C, k = w.shape
     m = s.shape[1]
     K = y.shape[1]
-    n_rec = out.shape[1]
     mu2 = mu * mu
     block = u.shape[0]
     # counters instead of three integer modulos per step
@@ -216,11 +226,7 @@ def coordinate_block(w, s, y, Tt, D, E, G, h, xn0, Bn, xt0, Bt, mu, u, steps, re
         since_record += 1
         if since_record == record_every:
             since_record = 0
-            if rec < n_rec:
-                for c in range(C):
-                    for d in range(k):
-                        out[c, rec, d] = w[c, d]
-                rec += 1
+            rec = _record(out, w, rec)
     return OK, rec
 
 
@@ -245,7 +251,6 @@ def sparse_coordinate_block(w, s, y, col_ptr, col_row, col_val, cone_ptr, cone_i
     C, k = w.shape
     m = s.shape[1]
     K = y.shape[1]
-    n_rec = out.shape[1]
     mu2 = mu * mu
     block = u.shape[0]
     j = steps % k
@@ -303,11 +308,7 @@ def sparse_coordinate_block(w, s, y, col_ptr, col_row, col_val, cone_ptr, cone_i
         since_record += 1
         if since_record == record_every:
             since_record = 0
-            if rec < n_rec:
-                for c in range(C):
-                    for d in range(k):
-                        out[c, rec, d] = w[c, d]
-                rec += 1
+            rec = _record(out, w, rec)
     return OK, rec
 
 

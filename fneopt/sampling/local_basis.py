@@ -12,16 +12,18 @@ Construction (:func:`local_null_basis`), with the rows of ``A`` scaled to unit n
 1. Variables are ordered for locality (reverse Cuthill-McKee of the graph that links two variables
    sharing a sparse row; rows with many entries, such as the stress rows, do not link).
 2. Passes with growing window sizes (:data:`WINDOW_SIZES` variables): windows are breadth-first
-   balls of that graph, centred every quarter window along the ordering. In a window, the columns
-   not yet used as pivots and every row they touch (dense rows included) form a small dense
-   matrix; each vector of its null space (SVD) is an exact state of the whole network with that
-   support. Pivots are picked by QR with column pivoting, and the window's states are put in
-   echelon form on them (each state 1 at its own pivot, 0 at the window's others), which
-   separates states living on disjoint clusters. Later windows exclude every pivot, so the
-   states are lower triangular on their pivots: linearly independent by construction.
-3. What no window finds (states winding around the cell, or spread wider than the largest
-   window) is the null space of ``A`` restricted to the non-pivot columns, found by the sparse
-   projector of :func:`fneopt.polytope.sparse_affine_hull` (dense columns, usually few).
+   balls of that graph, centred every quarter window along the ordering. A window's columns and
+   every row they touch (dense rows included) form a small dense matrix; each vector of its null
+   space (SVD) is an exact state of the whole network with that support. The window's states are
+   put in echelon form on pivots from a QR with column pivoting (each state 1 at its own pivot, 0 at
+   the window's others), which separates states living on disjoint clusters.
+3. The candidates of a pass (each distinct state once) are offered sparsest first to a greedy
+   choice that keeps a state when it is independent enough of those kept (:class:`_IndependentSet`:
+   a Gaussian projection and Gram-Schmidt; the threshold :data:`SELECT_RTOL` bounds the condition
+   number). Passes stop once the null space is spanned.
+4. What no window holds (states winding around the cell, or spread wider than the largest window)
+   is a dense remainder: random null vectors made orthogonal to the local states
+   (:func:`_remainder`), usually few.
 
 Columns are scaled to unit norm. Coordinate hit-and-run along any fixed basis of the hull samples
 the uniform measure (a linear map has a constant Jacobian), so the basis changes the cost and the
@@ -174,7 +176,7 @@ def local_null_basis(A: sp.spmatrix, sizes: tuple[int, ...] = WINDOW_SIZES, rows
     columns = [_columns(n, chosen.states)]
     if not chosen.full:
         columns.append(_remainder(rows, columns[0], target - local, rng))
-    B = sp.hstack(columns, format="csc") if columns else sp.csc_matrix((n, 0))
+    B = sp.hstack(columns, format="csc")
     norms = np.sqrt(np.asarray(B.multiply(B).sum(axis=0)).ravel())
     B = (B @ sp.diags(1.0 / np.where(norms > 0, norms, 1.0))).tocsc()
     B.sort_indices()
@@ -210,9 +212,7 @@ def _remainder(rows: RowSpace, S: sp.csc_matrix, missing: int, rng: np.random.Ge
         The gap is not there (the local states are not independent, or the dimension is off).
     """
     n = rows.n
-    X = rng.standard_normal((n, missing + REMAINDER_OVERSAMPLE))
-    for _ in range(2):
-        X -= rows.AsT @ rows.lu.solve(np.asarray(rows.As @ X))
+    X = rows.project_null(rows.project_null(rng.standard_normal((n, missing + REMAINDER_OVERSAMPLE))))
     if S.shape[1]:
         StS = scipy.sparse.linalg.splu((S.T @ S).tocsc())
         for _ in range(2):
@@ -499,7 +499,7 @@ def _sparse_barrier(poly: LocalPolytope, w: np.ndarray) -> tuple[float, np.ndarr
         # Hessian in y per cone: -2 M / q + 4 (M y)(M y)^T / q^2 (3 x 3 blocks)
         blocks = (-2.0 * np.diag([mu2, -1.0, -1.0])[None] / q[:, None, None]
                   + 4.0 * My[:, :, None] * My[:, None, :] / (q ** 2)[:, None, None])
-        Hy = sp.block_diag(list(blocks), format="csr")
+        Hy = sp.bsr_matrix((blocks, np.arange(K), np.arange(K + 1)), shape=(3 * K, 3 * K))
         hess = hess + poly.C.T @ Hy @ poly.C
     return value, grad, hess.tocsc()
 

@@ -143,7 +143,7 @@ class SampleResult:
         index = np.asarray(index, dtype=np.int64)
         out = np.empty((self.w.shape[0], index.size), dtype=dtype)
         for a in range(0, self.w.shape[0], _ROW_BLOCK):
-            out[a:a + _ROW_BLOCK] = full_columns(self.poly, self.w[a:a + _ROW_BLOCK], index)
+            out[a:a + _ROW_BLOCK] = self.poly.full_columns(self.w[a:a + _ROW_BLOCK], index)
         return out
 
     def draws(self) -> np.ndarray:
@@ -216,7 +216,7 @@ class SampleResult:
             "chains": self.n_chains,
             "dimension": self.poly.dim,
             "hull": self.poly.hull_method,
-            "method": "local" if isinstance(self.poly, LocalPolytope) else "dense",
+            "method": "local" if self.poly.hull_method == "local" else "dense",
             "overrelax": self.overrelax,
             "local_basis": self.poly.local.as_dict() if isinstance(self.poly, LocalPolytope) else None,
             "thin": self.thin,
@@ -255,13 +255,6 @@ def rounding_pays(poly: ReducedPolytope, run_steps: float) -> tuple[bool, dict[s
     cost_run = float(run_steps) * max(m, 1)
     return cost_round <= max(0.5 * cost_run, ROUND_ALWAYS_FLOPS), {"predicted_rounding_flops": float(cost_round),
                                           "predicted_run_flops": cost_run}
-
-
-def full_columns(poly: ReducedPolytope | LocalPolytope, w: np.ndarray, index: np.ndarray | slice) -> np.ndarray:
-    """Full-space scaled variables ``index`` of points ``w`` (..., dim), for a dense or a local basis."""
-    if isinstance(poly, LocalPolytope):
-        return poly.full_columns(w, index)
-    return poly.x0[index] + w @ poly.basis[index].T
 
 
 def choose_method(target: Target, method: str, rounding: str, direction: str) -> str:
@@ -412,12 +405,13 @@ def sample(
     else:
         poly = reduce_local(target, solver, options) if method == "local" else reduce(target, solver, options)
     timings["reduce"] = time.perf_counter() - t0
+    local = isinstance(poly, LocalPolytope)
     k = poly.dim
     if k == 0:
         raise ModelError("the feasible set is a single point (dimension 0): there is nothing to sample")
     t = time.perf_counter()
     center = None
-    if start is None and isinstance(poly, LocalPolytope):
+    if start is None and local:
         w_start = np.repeat(poly.start[None, :], chains, axis=0)     # the analytic centre
     elif start is None:
         center = chebyshev_center(target, solver=solver, options=options, reduced=poly)
@@ -446,30 +440,32 @@ def sample(
 
     t = time.perf_counter()
     choice: dict[str, Any] = {"option": rounding}
-    if isinstance(poly, LocalPolytope):
-        choice.update(chosen="none", reason="the local method walks the axes of its sparse basis")
-        rounding = "none"
-    elif rounding == "auto":
-        pays, costs = rounding_pays(poly, chains * (planned + burn_in))
-        choice.update(costs, chosen="dikin" if pays else "none")
-        rounding = "dikin" if pays else "none"
     rnd = None
-    if isinstance(poly, LocalPolytope):
-        walker = SparseHitAndRun(poly, threads=threads, reflect=OVERRELAX if overrelax is None else int(overrelax))
-        state = walker.start(w_start)
+    reflect = 0
+    if local:
+        choice.update(chosen="none", reason="the local method walks the axes of its sparse basis")
+        reflect = OVERRELAX if overrelax is None else int(overrelax)
     else:
-        state = HitAndRun(poly, None, direction, engine=engine, threads=threads).start(w_start)
-    if rounding in ("dikin", "covariance"):
-        rnd = dikin_rounding(poly, w_start[0])
-    if rounding == "covariance":
-        rnd, state = covariance_rounding(poly, state, rng, transform=rnd.transform,
-                                         max_steps=max(planned // 5, 20 * k), engine=engine)
+        if rounding == "auto":
+            pays, costs = rounding_pays(poly, chains * (planned + burn_in))
+            choice.update(costs, chosen="dikin" if pays else "none")
+            rounding = "dikin" if pays else "none"
+        # the start points are checked (strictly inside) before any rounding uses them
+        pilots = HitAndRun(poly, None, direction, engine=engine, threads=threads).start(w_start)
+        if rounding in ("dikin", "covariance"):
+            rnd = dikin_rounding(poly, w_start[0])
+        if rounding == "covariance":
+            rnd, pilots = covariance_rounding(poly, pilots, rng, transform=rnd.transform,
+                                              max_steps=max(planned // 5, 20 * k), engine=engine)
+            w_start = pilots.w
     timings["rounding"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    if not isinstance(poly, LocalPolytope):
+    if local:
+        walker = SparseHitAndRun(poly, threads=threads, reflect=reflect)
+    else:
         walker = HitAndRun(poly, None if rnd is None else rnd.transform, direction, engine=engine, threads=threads)
-        state = walker.start(state.w)
+    state = walker.start(w_start)
     if burn_in:
         walker.run(state, int(burn_in), int(burn_in) + 1, rng)
     diag_seconds = 0.0
@@ -503,7 +499,7 @@ def sample(
                         burn_in=int(burn_in), direction=direction, seconds=time.perf_counter() - t0,
                         model=target if isinstance(target, ForceModel) else None, timings=timings, steps=int(steps),
                         ess_target=None if ess is None else float(ess), rounding_choice=choice,
-                        overrelax=int(getattr(walker, "reflect", 0)))
+                        overrelax=reflect)
 
 
 def _run_to_ess(poly: ReducedPolytope | LocalPolytope, walker: HitAndRun | SparseHitAndRun, state,
@@ -573,7 +569,7 @@ def _diagnose(poly: ReducedPolytope | LocalPolytope, w: np.ndarray, rhat_limit: 
     r = np.full(n, np.nan)
     for a in range(0, n, _VAR_BLOCK):
         idx = slice(a, min(a + _VAR_BLOCK, n))
-        ess[idx], r[idx] = ess_bulk_and_rhat(full_columns(poly, w, idx))
+        ess[idx], r[idx] = ess_bulk_and_rhat(poly.full_columns(w, idx))
     limit = float(ESS_PER_CHAIN * w.shape[0] if ess_limit is None else ess_limit)
     live = np.isfinite(ess) & np.isfinite(r)
     min_ess = float(np.min(ess[live])) if live.any() else float("nan")

@@ -38,8 +38,6 @@ class SparseHitAndRun:
         Threads (chain groups); default :func:`~fneopt.sampling.hit_and_run.default_threads`.
     """
 
-    direction = "coordinate"
-
     def __init__(self, poly: LocalPolytope, refresh: int | None = None, threads: int | None = None,
                  reflect: int = 0):
         self.reflect = int(reflect)
