@@ -209,6 +209,9 @@ class CheckResult:
     ensemble
         ``"member within ensemble_distance"``, ``"empty"`` (no balanced network carries the
         imposed stress), ``"not computed"`` or the solver failure.
+    balance
+        Open networks without loads (measured forces against walls): :func:`balanceability`,
+        whether any non-zero balanced network exists on the contacts (None otherwise).
     mu
         Friction coefficient of the model.
     stress_imposed
@@ -230,6 +233,7 @@ class CheckResult:
     ensemble_distance: float | None = None
     ensemble: str = "not computed"
     model_summary: dict[str, Any] = field(default_factory=dict)
+    balance: Balanceability | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -245,6 +249,7 @@ class CheckResult:
             "stress_imposed": self.stress_imposed,
             "ensemble_distance": self.ensemble_distance,
             "ensemble": self.ensemble,
+            "balanceable": None if self.balance is None else self.balance.as_dict(),
             "model": self.model_summary,
         }
 
@@ -322,8 +327,13 @@ def check_forces(
     residuals["rattlers"] = float(np.max(rattler_force, initial=0.0)) / mean_fn
     worst = _worst(model, x, fn, ft, residuals, network.contact_id[pruned], rattler_force)
     sliding = int(at_coulomb_limit(fn, ft, model.mu).sum()) if model.frictional else 0
+    balance = None
+    if not network.periodic and not np.any(network.load != 0) and not (model.frictional and network.dim == 3):
+        balance = balanceability(network, mu=mu)
     dist, verdict = None, "not computed"
-    if distance:
+    if balance is not None and not balance.balanceable:  # the only member is zero: a distance to it says nothing
+        verdict = "empty: " + balance.message()
+    elif distance:
         from fneopt.errors import InfeasibleError, SolverError, VerificationError
 
         try:
@@ -348,6 +358,7 @@ def check_forces(
         ensemble_distance=dist,
         ensemble=verdict,
         model_summary=model.summary(),
+        balance=balance,
     )
 
 
@@ -377,3 +388,92 @@ def _worst(model: ForceModel, x: np.ndarray, fn: np.ndarray, ft: np.ndarray, res
     if residuals["rattlers"] > 0:
         out["rattlers"] = f"contact {int(pruned_ids[int(np.argmax(rattler_force))])}"
     return out
+
+
+#: a balanced network counts as non-zero when its total normal force exceeds this fraction of the bound
+BALANCE_ZERO_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Balanceability:
+    """Whether any non-zero force network balances every free grain of a network with no loads on it.
+
+    Attributes
+    ----------
+    balanceable
+        True when the LP ``max sum fn`` subject to force (and, with friction, torque) balance of
+        every free grain, ``fn >= 0``, Coulomb and ``mean fn <= 1`` reaches more than
+        :data:`BALANCE_ZERO_TOL`: some non-zero balanced, non-cohesive network exists.
+    max_mean_fn
+        That LP's optimum: 1 (the normalisation) when balanceable, ~0 when not (dimensionless).
+    heaviest_grains
+        Without a non-zero network: the grain ids (up to 5) that the LP's multipliers, the
+        certificate that ``sum fn = 0`` is optimal, weigh most (the sum of |multiplier| over their
+        balance rows), with those weights; empty when balanceable.
+    pruned_grains
+        Grains removed first as rattlers (they can carry no force in any balanced network).
+    """
+
+    balanceable: bool
+    max_mean_fn: float
+    heaviest_grains: tuple[tuple[int, float], ...]
+    pruned_grains: int
+
+    def message(self) -> str:
+        """One line for users."""
+        if self.balanceable:
+            return "a non-zero balanced network exists on these contacts"
+        heavy = ", ".join(f"{g} ({w:.3g})" for g, w in self.heaviest_grains)
+        return ("no non-zero balanced network exists on these contacts: every balanced, non-cohesive, Coulomb "
+                f"network is zero (certificate weighs grains {heavy or '-'} most)")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"balanceable": self.balanceable, "max_mean_fn": self.max_mean_fn,
+                "heaviest_grains": [list(p) for p in self.heaviest_grains], "pruned_grains": self.pruned_grains,
+                "message": self.message()}
+
+
+def balanceability(network: Network, *, mu: float | None = None) -> Balanceability:
+    """Is there a non-zero balanced force network on these contacts? One LP (HiGHS), loads ignored.
+
+    The question an experiment's contact list must pass before a fit: with walls as fixed bodies and
+    no loads, the balanced networks form a cone through zero; if it holds only zero, a least-squares
+    fit of measured forces returns (nearly) zero forces, which is no answer. 2D, or 3D pyramids.
+
+    Raises
+    ------
+    ModelError
+        Exact 3D cones (not an LP).
+    """
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
+    if mu and network.dim == 3:
+        raise ModelError("the balance LP takes 2D networks (or frictionless 3D): 3D Coulomb cones are not linear")
+    model = build_model(network.with_load(np.zeros_like(network.load)), mu=mu, force_scale=1.0)
+    pruned = model.input_grains - model.network.n_grains
+    if model.n_contacts == 0:
+        return Balanceability(False, 0.0, (), pruned)
+    keep = np.array([lab.startswith(("force balance", "torque balance")) for lab in model.eq_labels], dtype=bool)
+    A, labels = model.A_eq[keep], [lab for lab, k in zip(model.eq_labels, keep) if k]
+    m, n = model.n_contacts, model.n_vars
+    cost = np.zeros(n)
+    cost[:m] = -1.0 / m
+    norm = np.zeros((1, n))
+    norm[0, :m] = 1.0 / m
+    G = sp.vstack([model.G, sp.csr_matrix(norm)], format="csr")
+    h = np.concatenate([model.h, [1.0]])
+    bounds = [(lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None) for lo, hi in zip(model.lb, model.ub)]
+    res = linprog(cost, A_ub=G, b_ub=h, A_eq=A if A.shape[0] else None, b_eq=np.zeros(A.shape[0]) if A.shape[0] else None,
+                  bounds=bounds, method="highs")
+    if res.status != 0:
+        raise ModelError(f"the balance LP failed: {res.message}")
+    best = max(float(-res.fun), 0.0)
+    if best > BALANCE_ZERO_TOL:
+        return Balanceability(True, best, (), pruned)
+    weight: dict[int, float] = {}
+    for lab, y in zip(labels, np.abs(res.eqlin.marginals) if A.shape[0] else []):
+        grain = int(lab.split("grain ")[1].split()[0])
+        weight[grain] = weight.get(grain, 0.0) + float(y)
+    top = sorted(weight.items(), key=lambda kv: -kv[1])[:5]
+    return Balanceability(False, best, tuple((g, w) for g, w in top if w > 0), pruned)

@@ -45,7 +45,7 @@ import numpy as np
 import pandas as pd
 import scipy.sparse as sp
 
-from fneopt.errors import ModelError, SolverError, VerificationError
+from fneopt.errors import InfeasibleError, ModelError, SolverError, VerificationError
 from fneopt.model import ForceModel, build_model, stress_pairs
 from fneopt.network import Network
 from fneopt.solve.status import Status, translate
@@ -406,7 +406,8 @@ def infer_forces(
     VerificationError
         The answer is not balanced (or violates a constraint) to :data:`BALANCE_TOL` <fn>.
     InfeasibleError
-        No balanced network exists (a loaded grain without contacts).
+        No balanced network exists (a loaded grain without contacts), or on an open network without
+        loads only the zero network balances (:func:`fneopt.check.balanceability`, named grains).
     """
     if solver not in SOLVERS:
         raise ModelError(f"inference solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
@@ -421,6 +422,13 @@ def infer_forces(
     st = _sigma(sigma_t, network.n_contacts, "sigma_t")
     counts = measurement_counts(network)
     model, S, s = inference_model(network, mu=mu, stress=stress, force_scale=mean_fn)
+    if not network.periodic and not np.any(network.load != 0) and not model.has_cones and stress == "free":
+        from fneopt.check import balanceability
+
+        balance = balanceability(network, mu=mu)
+        if not balance.balanceable:  # a fit would return (nearly) the zero network: no answer
+            raise InfeasibleError(balance.message() + "; exact balance is not this data's physics (base friction, "
+                                  "missed contacts): fit a subset, or check the walls and contact list")
     if model.has_cones and solver == "osqp":
         raise ModelError("OSQP takes linear constraints only: 3D friction needs --solver clarabel")
     kept = np.flatnonzero(np.isin(network.contact_id, model.network.contact_id))
@@ -511,6 +519,35 @@ def _figures(net: Network, forces: np.ndarray, mu: float, scale: float, stress_t
     return out
 
 
+def _constraint_rank(model, x: np.ndarray, fn_k: np.ndarray, ft_k: np.ndarray, S: sp.spmatrix) -> int:
+    """The number of independent constraints that hold at the fit: the rank of the balance (and stress)
+    rows with the active ones (normal forces at zero, Coulomb rows at their limit) stacked below.
+
+    Counting the rows instead would count a contact at fn = 0 in 2D three times (fn = 0 and both
+    Coulomb rows, which then only say ft = 0): the chi2 of a fit has one degree of freedom per
+    independent constraint."""
+    from fneopt.polytope import RowSpace
+
+    m, n = model.n_contacts, model.n_vars
+    zero = np.flatnonzero(fn_k <= ZERO_RTOL * model.force_scale)
+    parts = [model.A_eq, S, sp.csr_matrix((np.ones(zero.size), (np.arange(zero.size), zero)), shape=(zero.size, n))]
+    if model.G.shape[0]:
+        parts.append(model.G[np.flatnonzero(model.G @ x - model.h >= -ZERO_RTOL)])
+    elif model.frictional:
+        # the exact cone at its limit: its tangent plane, mu fn - u . ft = 0 with u = ft / |ft|
+        norm = np.linalg.norm(ft_k, axis=1)
+        lim = np.flatnonzero((norm >= (1 - LIMIT_RTOL) * model.mu * fn_k) & (fn_k > ZERO_RTOL * model.force_scale))
+        u = ft_k[lim] / norm[lim, None]
+        nt = model.n_tangential
+        rows = np.repeat(np.arange(lim.size), 1 + nt)
+        cols = np.column_stack([lim] + [lim + (k + 1) * m for k in range(nt)]).ravel()
+        vals = np.column_stack([np.full(lim.size, model.mu)] + [-u[:, k] for k in range(nt)]).ravel()
+        parts.append(sp.csr_matrix((vals, (rows, cols)), shape=(lim.size, n)))
+    stacked = sp.vstack(parts, format="csr")
+    space = RowSpace(stacked, np.zeros(stacked.shape[0]))
+    return int(space.m - space.n_dependent)
+
+
 def _result(network, model, x, S, s, fn_all, ft_all, kept, counts, sn, st, mean_fn, fit, polished, stress):
     m_in = network.n_contacts
     nt = model.n_tangential
@@ -527,12 +564,7 @@ def _result(network, model, x, S, s, fn_all, ft_all, kept, counts, sn, st, mean_
     target = None
     if stress == "measured":
         target = model.stress if network.periodic else love_weber_stress(network, network.recorded_force)
-    active = int(np.sum(fn_k <= ZERO_RTOL * model.force_scale))
-    if model.G.shape[0]:
-        active += int(np.sum(model.G @ x - model.h >= -ZERO_RTOL))
-    elif model.frictional:
-        active += int(np.sum(np.linalg.norm(ft_k, axis=1) >= (1 - LIMIT_RTOL) * model.mu * fn_k))
-    dof = int(model.A_eq.shape[0] + S.shape[0] + active)
+    dof = _constraint_rank(model, x, fn_k, ft_k, S)
     scatter = network.metadata.get("photoelastic", {}).get("pair_scatter") if isinstance(network.metadata, dict) else None
     pair_chi2, pair_dof = 0.0, 0
     if scatter is not None and len(scatter) == m_in:

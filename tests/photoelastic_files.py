@@ -60,6 +60,7 @@ def write_multiframe(folder: Path, pos, rad, pairs, forces, *, frames=(1, 2), no
                 ft += noise * rng.standard_normal()
                 fn += noise * rng.standard_normal()
                 crows.append(f"{frame},{p + 1},{q + 1 if q >= 0 else q},{ft!r},{fn!r}")
+    folder.mkdir(parents=True, exist_ok=True)
     particles, contacts = folder / "particles.csv", folder / "contacts.csv"
     particles.write_text("\n".join(prows) + "\n")
     contacts.write_text("\n".join(crows) + "\n")

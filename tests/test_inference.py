@@ -173,3 +173,61 @@ def test_osqp_without_its_polish_is_rescued_by_the_active_set_polish(jammed_trut
     ref = infer_forces(noisy, sigma_n=0.05, sigma_t=0.05, mu=0.5, solver="clarabel")
     assert res.polished == "active-set" and res.residuals_after["force_balance"] <= BALANCE_TOL
     assert np.max(np.abs(res.forces - ref.forces)) <= 1e-12
+
+
+def test_dof_counts_independent_constraints_not_rows(jammed_truth):
+    """A 2D contact at fn = 0 holds three rows (fn = 0, ft <= mu fn, -ft <= mu fn) but pins two numbers:
+    dof is the rank of the balance rows and the active ones, here rebuilt from the table and ranked densely."""
+    from fneopt.inference import inference_model
+
+    fn = np.einsum("md,md->m", jammed_truth.recorded_force, jammed_truth.normal)
+    noisy = jammed_truth.recorded_force.copy()
+    pulled = np.random.default_rng(2).choice(len(fn), 12, replace=False)
+    noisy[pulled] = -2.0 * fn.mean() * jammed_truth.normal[pulled]  # measured as pulling: the fit sets them to 0
+    measured = dataclasses.replace(jammed_truth, recorded_force=noisy)
+    res = infer_forces(measured, sigma_n=0.1 * fn.mean(), sigma_t=0.1 * fn.mean(), mu=0.5, solver="clarabel")
+    model, S, _ = inference_model(jammed_truth, mu=0.5, stress="free", force_scale=float(fn.mean()))
+    t = res.table.loc[model.network.contact_id]
+    m, n = model.n_contacts, model.n_vars
+    rows = [model.A_eq.toarray(), S.toarray()]
+    for k in np.flatnonzero(t["at_zero"].to_numpy()):
+        rows += [np.eye(n)[[k]], np.eye(n)[[m + k]]]  # fn = 0, and then ft = 0
+    for k in np.flatnonzero(t["at_coulomb"].to_numpy()):
+        row = np.zeros((1, n))
+        row[0, k], row[0, m + k] = model.mu, -np.sign(t["ft"].iloc[k])  # |ft| = mu fn on its side
+        rows.append(row)
+    assert int(t["at_zero"].sum()) > 0 and int(t["at_coulomb"].sum()) > 0
+    assert res.dof == np.linalg.matrix_rank(np.vstack(rows))
+    counted = model.A_eq.shape[0] + S.shape[0] + 3 * int(t["at_zero"].sum()) + int(t["at_coulomb"].sum())
+    assert res.dof < counted  # what counting rows gave
+
+
+def test_an_unbalanceable_network_is_said_so_and_not_fitted(tmp_path, capsys):
+    """Disks against the left and bottom walls only: no non-cohesive network balances them but zero.
+    check reports it with the certificate's grains; infer refuses (exit 3) instead of returning zeros."""
+    from fneopt.check import balanceability, check_forces
+    from fneopt.errors import InfeasibleError
+
+    pos, rad, pairs, forces = box_packing()
+    keep = [k for k, (a, b) in enumerate(pairs) if b not in (-2, -4)]  # no right or top wall
+    particles, contacts = write_multiframe(tmp_path, pos, rad, [pairs[k] for k in keep], forces[keep], frames=(1,))
+    net = read_photoelastic(particles, contacts, mu=0.3)
+    verdict = balanceability(net, mu=0.3)
+    assert not verdict.balanceable and verdict.max_mean_fn <= 1e-9 and len(verdict.heaviest_grains) > 0
+    check = check_forces(net, mu=0.3)
+    assert check.ensemble.startswith("empty: no non-zero balanced network") and check.ensemble_distance is None
+    with pytest.raises(InfeasibleError, match="no non-zero balanced network exists on these contacts"):
+        infer_forces(net, sigma_n=0.1, sigma_t=0.1)
+    path = tmp_path / "net.json"
+    from fneopt.io import save_network
+
+    save_network(net, path)
+    assert main(["infer", str(path), "--sigma-n", "10%", "--sigma-t", "10%"]) == 3
+    err = capsys.readouterr().err
+    assert "no non-zero balanced network" in err and len(err.strip().splitlines()) == 1
+    assert main(["check", str(path), "--mu", "0.3", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["balanceable"]["balanceable"] is False and out["balanceable"]["heaviest_grains"]
+    # the whole box balances (compressed between opposite walls)
+    whole = read_photoelastic(*write_multiframe(tmp_path / "whole", pos, rad, pairs, forces, frames=(1,)), mu=0.3)
+    assert balanceability(whole, mu=0.3).balanceable and check_forces(whole, mu=0.3).balance.balanceable

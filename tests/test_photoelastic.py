@@ -174,3 +174,63 @@ def test_check_on_a_photoelastic_frame(tmp_path, capsys):
 
     table = pd.read_csv(csv, index_col="grain")
     assert len(table) == 12 + 14 and table["force"].notna().sum() == 12
+
+
+def test_layout_is_detected_by_content_and_a_wrong_one_says_so(tmp_path, capsys):
+    """A one-frame whitespace table needs no --layout; forcing the comma layout on it names the fix."""
+    from fneopt.cli import main
+    from fneopt.errors import NetworkError
+    from fneopt.io.photoelastic import detect_layout
+
+    pos, rad, pairs, forces = box_packing()
+    per = tmp_path / "per"
+    multi = tmp_path / "multi"
+    per.mkdir()
+    multi.mkdir()
+    particles, contacts = write_perframe(per, pos, rad, pairs, forces)
+    mparticles, mcontacts = write_multiframe(multi, pos, rad, pairs, forces, frames=(1,))
+    assert detect_layout(particles) == "perframe" and detect_layout(mparticles) == "multiframe"
+    auto = read_photoelastic(particles, contacts)
+    assert auto.metadata["photoelastic"]["layout"] == "perframe"
+    np.testing.assert_array_equal(auto.recorded_force, read_photoelastic(particles, contacts, layout="perframe").recorded_force)
+    assert read_photoelastic(mparticles, mcontacts).metadata["photoelastic"]["layout"] == "multiframe"
+    with pytest.raises(NetworkError, match="separated by whitespace, not commas: try layout perframe"):
+        read_photoelastic(particles, contacts, layout="multiframe")
+    with pytest.raises(NetworkError, match="separated by commas: try layout multiframe"):
+        read_photoelastic(mparticles, mcontacts, layout="perframe")
+    out = tmp_path / "net.json"
+    assert main(["import", "photoelastic", "--particles", str(particles), "--contacts", str(contacts),
+                 "--out", str(out)]) == 0
+    assert "layout perframe (detected)" in capsys.readouterr().out
+
+
+def test_one_wall_id_for_every_wall_gets_each_contact_its_side(tmp_path, capsys):
+    """Real files often write -1 for all four walls: each wall contact takes the side nearest to its disk
+    (a corner disk: its nearest, then the next), so the box balances and four walls are reported."""
+    from fneopt.cli import main
+
+    pos, rad, pairs, forces = box_packing()
+    particles, contacts = write_multiframe(tmp_path, pos, rad, pairs, forces, frames=(1,))
+    # the same measurements, every wall written as -1
+    lines = contacts.read_text().splitlines()
+    rows = [lines[0]] + [",".join(c if k != 2 or int(c) >= 0 else "-1" for k, c in enumerate(line.split(",")))
+                         for line in lines[1:]]
+    contacts.write_text("\n".join(rows) + "\n")
+    net = read_photoelastic(particles, contacts)
+    wall = np.flatnonzero(net.fixed[net.j])
+    sides = {tuple(np.round(v, 12)) for v in net.normal[wall]}
+    assert sides == {(-1.0, 0.0), (1.0, 0.0), (0.0, -1.0), (0.0, 1.0)}
+    expected = np.array([WALLS[b] for a, b in pairs if b < 0])
+    np.testing.assert_allclose(net.normal[wall], expected, atol=1e-12)
+    check = convention_check(net)
+    assert check["force"] < 1e-12 and check["torque"] < 1e-12
+    found = net.metadata["photoelastic"]["walls_found"]
+    assert sorted(w["side"] for w in found) == ["bottom", "left", "right", "top"]
+    assert sum(w["contacts"] for w in found) == len(wall) and all(w["wall_id"] == -1 for w in found)
+    # the distinct-id file gives the same network
+    distinct = read_photoelastic(*write_multiframe(tmp_path / "d", pos, rad, pairs, forces, frames=(1,)))
+    np.testing.assert_allclose(distinct.normal, net.normal, atol=1e-12)
+    out = tmp_path / "net.json"
+    assert main(["import", "photoelastic", "--particles", str(particles), "--contacts", str(contacts),
+                 "--out", str(out)]) == 0
+    assert "wall -1, top side:" in capsys.readouterr().out

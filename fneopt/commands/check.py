@@ -44,6 +44,8 @@ def cmd_check(args: argparse.Namespace) -> int:
               f"to <fn>): every recorded component lies within it of its [min, max] bounds")
     else:
         print(f"  ensemble: {result.ensemble}")
+    if result.balance is not None and result.balance.balanceable:
+        print(f"  {result.balance.message()}")
     if per_grain is not None:
         f, t = per_grain["force"], per_grain["torque"]
         print(f"  per grain / <fn>: force imbalance median {f['median']:.3g}, 90% {f['p90']:.3g}, max {f['max']:.3g}; "

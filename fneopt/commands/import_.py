@@ -56,7 +56,11 @@ def cmd_import_photoelastic(args: argparse.Namespace) -> int:
     meta = net.metadata["photoelastic"]
     twice = sum(1 for c in meta["measurements"] if c > 1)
     print(f"wrote {args.out}: {meta['disks']} disks, {net.n_contacts} contacts ({meta['wall_contacts']} with walls, "
-          f"walls {meta['walls']}; {twice} measured twice), frame {meta['frame']}")
+          f"walls {meta['walls']}; {twice} measured twice), frame {meta['frame']}, layout {meta['layout']}"
+          f"{' (detected)' if args.layout == 'auto' else ''}")
+    for found in meta.get("walls_found", []):
+        print(f"  wall {found['wall_id']}, {found['side']} side: {found['contacts']} contacts, total normal force "
+              f"{found['normal_force']:.4g}")
     check = meta.get("convention_check", {})
     if check:
         print(f"  rms imbalance / <|fn|>: force {check['force']:.3g}, torque {check['torque']:.3g}; force with the "
@@ -112,8 +116,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     q.add_argument("--particles", required=True, help="particle table (frame, id, x, y, radius, boundary_flag / x y r)")
     q.add_argument("--contacts", required=True, help="contact table (frame, i, j, ft, fn / i j 0 ft fn)")
     q.add_argument("--frame", type=int, default=None, help="frame to read (default: the only one)")
-    q.add_argument("--layout", choices=("multiframe", "perframe"), default="multiframe",
-                   help="multiframe: comma separated, frames, contacts listed twice; perframe: whitespace, one frame")
+    q.add_argument("--layout", choices=("auto", "multiframe", "perframe"), default="auto",
+                   help="auto (default): by content, commas or whitespace; multiframe: comma separated, frames, "
+                        "contacts listed twice; perframe: whitespace, one frame")
     q.add_argument("--particle-columns", default=None, help="map names to columns: x=xpos,radius=3,...")
     q.add_argument("--contact-columns", default=None, help="map names to columns: fn=Fn,ft=4,...")
     q.add_argument("--mu", type=float, default=None, help="friction coefficient of the disks (kept in the file)")

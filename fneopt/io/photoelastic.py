@@ -37,9 +37,13 @@ error (never silently one of them); an identical repeat is counted once.
 
 Walls (negative ids): ``walls="fixed"`` (default) keeps each wall contact, the wall being a fixed
 body: one small fixed grain (radius :data:`WALL_RADIUS_FRACTION` x the disk's) just beyond the
-contact point, along the normal of the wall: the side of the packing's bounding box (min/max of
-x -/+ r and y -/+ r) nearest to the disks touching that wall id (summed over them), so a corner
-disk touching two walls gets two normals. ``walls="drop"`` removes the wall contacts and
+contact point, along the normal of the wall: a side of the packing's bounding box (min/max of
+x -/+ r and y -/+ r). A wall id whose disks all lie within :data:`SIDE_REACH` radii of one side
+is that side's wall; an id used all around the box (one id for every wall, as many experiments
+write) gives each contact the side nearest to its disk (a disk with two contacts of that id, in a
+corner, gets its nearest side and then the next). The boundary flags are not used for the side (their meaning varies
+between experiments). The metadata lists the walls found (``walls_found``: side, contacts, total
+normal force). ``walls="drop"`` removes the wall contacts and
 releases the balance of the boundary disks (``boundary`` flag non-zero, or touching a wall): they
 become fixed grains.
 
@@ -66,6 +70,8 @@ from fneopt.network import Network
 
 #: Radius of the fixed grain standing for a wall at a contact, relative to the disk's radius.
 WALL_RADIUS_FRACTION = 0.1
+#: a wall id is one side's wall when each of its disks is within this many radii of that side
+SIDE_REACH = 1.5
 
 #: Particle and contact semantic names.
 PARTICLE_NAMES = ("frame", "id", "x", "y", "radius", "diameter", "boundary")
@@ -101,6 +107,20 @@ LAYOUTS: dict[str, PhotoelasticLayout] = {
                                      ("frame", "i", "j", "ft", "fn"), True),
     "perframe": PhotoelasticLayout("perframe", None, ("x", "y", "radius"), ("i", "j", "", "ft", "fn"), False),
 }
+
+
+def detect_layout(particles: PathLike) -> str:
+    """The layout of a particle table by its content: commas -> ``multiframe``, whitespace -> ``perframe``.
+
+    The first line that is not blank or a comment decides (a header line counts: its separator is the
+    data's). Raises a :class:`~fneopt.errors.NetworkError` for an empty file.
+    """
+    text = read_text(particles, expected="a photoelastic particles table")
+    for line in text.replace("\r", "\n").split("\n"):
+        stripped = line.strip()
+        if stripped and not stripped.startswith("#"):
+            return "multiframe" if "," in stripped else "perframe"
+    raise NetworkError("particles", "no data lines", source=str(particles))
 
 
 # ==================================================================================== tables
@@ -161,8 +181,13 @@ def _read_table(path: PathLike, kind: str, delimiter: str | None, layout_columns
     columns = _resolve(src, kind, header, layout_columns, mapping, known, width)
     missing = [n for n in required if n not in columns and not (n == "radius" and "diameter" in columns)]
     if missing:
+        hint = ""
+        if rows and delimiter and len(rows[0]) == 1 and len(rows[0][0].split()) > 1:
+            hint = "; the file is separated by whitespace, not commas: try layout perframe"
+        elif rows and not delimiter and "," in rows[0][0]:
+            hint = "; the file is separated by commas: try layout multiframe"
         raise NetworkError(missing[0], f"column missing from the {kind} table (map it with {kind[:-1]}_columns "
-                           f"{missing[0]}=<column>)", source=src)
+                           f"{missing[0]}=<column>){hint}", source=src)
     data = np.empty((len(rows), width))
     for r, cells in enumerate(rows):
         if len(cells) != width:
@@ -250,7 +275,7 @@ def read_photoelastic(
     contacts: PathLike,
     *,
     frame: int | None = None,
-    layout: str = "multiframe",
+    layout: str = "auto",
     particle_columns: Mapping[str, str] | None = None,
     contact_columns: Mapping[str, str] | None = None,
     mu: float | None = None,
@@ -270,7 +295,8 @@ def read_photoelastic(
         Frame to read where the tables have a ``frame`` column; ``None``: the only frame.
     layout
         ``multiframe`` or ``perframe`` (:data:`LAYOUTS`): delimiter, default column order and
-        whether contacts are listed twice.
+        whether contacts are listed twice; ``auto`` (default): by the particle table's content
+        (:func:`detect_layout`), recorded in ``metadata["photoelastic"]["layout"]``.
     particle_columns, contact_columns
         Semantic name -> header name or 0-based column position, over the layout's defaults.
     mu
@@ -299,8 +325,10 @@ def read_photoelastic(
         Naming the file, the column and the data row of the first problem: a missing frame, an
         unknown particle id, a non-positive radius, a duplicate contact that disagrees, ...
     """
+    if layout == "auto":
+        layout = detect_layout(particles)
     if layout not in LAYOUTS:
-        raise NetworkError("layout", f"unknown layout {layout!r}; choose one of {', '.join(LAYOUTS)}")
+        raise NetworkError("layout", f"unknown layout {layout!r}; choose auto or one of {', '.join(LAYOUTS)}")
     if walls not in ("fixed", "drop"):
         raise NetworkError("walls", f"expected 'fixed' or 'drop', got {walls!r}")
     if force_on not in ("i", "j"):
@@ -342,10 +370,27 @@ def read_photoelastic(
     a_ids, b_ids = _integers(ctab, "i"), _integers(ctab, "j")
     fn_rows, ft_rows = ctab.col("fn"), ctab.col("ft")
     n_disks = len(ids)
-    # rows as (disk a, disk b or wall) with a wall given as -1 - (wall id)
+    # the sides of the packing's bounding box; a wall contact belongs to the side nearest to its disk (one
+    # wall id often stands for every wall), a second contact of that disk with the same id to the next side
+    lo_edge = (pos - rad[:, None]).min(axis=0)
+    hi_edge = (pos + rad[:, None]).max(axis=0)
+    gaps = np.column_stack([pos[:, 0] - lo_edge[0], hi_edge[0] - pos[:, 0], pos[:, 1] - lo_edge[1],
+                            hi_edge[1] - pos[:, 1]])
+    sides = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+    # a wall id whose disks all sit at one side is that side's wall (several ids: one per side); an id used
+    # all around the box (a common convention) is split per contact
+    by_id: dict[int, int] = {}
+    ends, others = np.concatenate([a_ids, b_ids]), np.concatenate([b_ids, a_ids])
+    for wid in sorted({int(v) for v in ends if v < 0}):
+        disks = [row_of[int(o)] for o in others[ends == wid] if int(o) in row_of]
+        side = int(np.argmin(gaps[disks].sum(axis=0))) if disks else 0
+        if disks and np.all(gaps[disks, side] <= SIDE_REACH * rad[disks]):
+            by_id[wid] = side
+    # rows as (disk a, disk b or wall), a wall as the code n_disks + 4 (-1 - wall id) + side
     pairs: dict[tuple[int, int], list[int]] = {}
     rows_a = np.empty(len(a_ids), dtype=np.int64)
     rows_b = np.empty(len(a_ids), dtype=np.int64)
+    taken: dict[tuple[int, int], int] = {}  # (disk, wall id) -> wall contacts of that disk so far
     for r, (a, b) in enumerate(zip(a_ids.tolist(), b_ids.tolist())):
         for name, v in (("i", a), ("j", b)):
             if v >= 0 and v not in row_of:
@@ -355,21 +400,23 @@ def read_photoelastic(
             raise ctab.error("i", f"both ends are walls ({a}, {b})", r)
         if a == b:
             raise ctab.error("j", f"particle {a} in contact with itself", r)
-        rows_a[r] = row_of[a] if a >= 0 else n_disks + (-1 - a)  # temporary wall code beyond the disks
-        rows_b[r] = row_of[b] if b >= 0 else n_disks + (-1 - b)
+        codes = []
+        for v, other in ((a, b), (b, a)):
+            if v >= 0:
+                codes.append(row_of[v])
+                continue
+            disk = row_of[other]
+            k = taken.get((disk, v), 0)
+            if k >= 4:
+                raise ctab.error("j", f"particle {other} touches wall {v} more than four times", r)
+            taken[(disk, v)] = k + 1
+            side = by_id[v] if v in by_id else int(np.argsort(gaps[disk], kind="stable")[k])
+            codes.append(n_disks + 4 * (-1 - v) + side)
+        rows_a[r], rows_b[r] = codes
         key = (min(rows_a[r], rows_b[r]), max(rows_a[r], rows_b[r]))
         pairs.setdefault(key, []).append(r)
-
-    # each wall is the side of the bounding box nearest to the disks touching it (summed over them)
-    lo_edge = (pos - rad[:, None]).min(axis=0)
-    hi_edge = (pos + rad[:, None]).max(axis=0)
-    gaps = np.column_stack([pos[:, 0] - lo_edge[0], hi_edge[0] - pos[:, 0], pos[:, 1] - lo_edge[1],
-                            hi_edge[1] - pos[:, 1]])
-    sides = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
-    wall_normal: dict[int, np.ndarray] = {}
-    for code in sorted({int(c) for c in np.concatenate([rows_a, rows_b]) if c >= n_disks}):
-        disks = np.concatenate([rows_a[rows_b == code], rows_b[rows_a == code]])
-        wall_normal[code] = sides[int(np.argmin(gaps[disks].sum(axis=0)))]
+    wall_normal = {code: sides[(code - n_disks) % 4] for code in {int(c) for c in np.concatenate([rows_a, rows_b])}
+                   if code >= n_disks}
 
     def unit(a: int, b: int, r: int) -> np.ndarray:
         """Unit vector from the centre of a to b (a wall: the normal to the nearest side)."""
@@ -402,7 +449,7 @@ def read_photoelastic(
                 if np.array_equal(g, f_c):
                     continue  # an identical repeat
                 who = (f"particle {ids[i]}" if i < n_disks else "a wall") + " and " + (
-                    f"particle {ids[j]}" if j < n_disks else f"wall {-1 - (j - n_disks)}")
+                    f"particle {ids[j]}" if j < n_disks else f"wall {-1 - (j - n_disks) // 4}")
                 listed = "listed twice in the same direction" if direction in seen else "listed twice"
                 raise ctab.error("j", f"duplicate contact that disagrees: {who} {listed} (first at data row {q}, "
                                  f"fn {fn_rows[q]:g} vs {fn_rows[r]:g}, ft {ft_rows[q]:g} vs {ft_rows[r]:g})", r)
@@ -426,6 +473,13 @@ def read_photoelastic(
     first = np.array(first_rows, dtype=np.int64)
 
     wall = cj >= n_disks  # walls are always the second end (disk rows sort below wall codes)
+    side_names = ("left", "right", "bottom", "top")
+    walls_found = []
+    for code in sorted(set(cj[wall].tolist())):
+        here = cj == code
+        walls_found.append({"wall_id": -1 - (code - n_disks) // 4, "side": side_names[(code - n_disks) % 4],
+                            "contacts": int(here.sum()),
+                            "normal_force": float(np.einsum("md,md->", force[here], normal[here]))})
     fixed = np.zeros(n_disks, dtype=bool)
     position, radius = pos, rad
     branch = None
@@ -449,7 +503,7 @@ def read_photoelastic(
         cj[wall] = n_disks + np.arange(n_walls)
     meta: dict[str, Any] = {
         "layout": layout, "frame": cframe, "pixel_size": pixel_size, "walls": walls, "force_on": force_on,
-        "tangent_sign": tangent_sign, "disks": n_disks, "wall_contacts": int(wall.sum()),
+        "tangent_sign": tangent_sign, "disks": n_disks, "wall_contacts": int(wall.sum()), "walls_found": walls_found,
         "particle_ids": ids.tolist(), "boundary": np.flatnonzero(boundary).tolist(),
         "contact_rows": first.tolist(), "measurements": counts_arr.tolist(), "pair_scatter": scatter_arr.tolist(),
         "particles_file": Path(str(particles)).name, "contacts_file": Path(str(contacts)).name,
