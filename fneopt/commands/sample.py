@@ -15,7 +15,10 @@ method the basis is sparse and stored as ``basis_data``, ``basis_indices``, ``ba
 the default from 1000 force variables on), ``--overrelax R`` its overrelaxation cycle. ``--stats-only``
 writes no draws: per-contact means and standard deviations (``fn_mean``, ``fn_std``, ...), the
 P(f) histogram of ``fn / <fn>`` (``pf_edges``, ``pf_density``, ``pf_error``) and the diagnostics.
-``--ess E`` runs until every force component has bulk ESS >= E and R-hat < 1.01.
+``--ess E`` runs until every force component has bulk ESS >= E and R-hat < 1.01. With fewer than
+``MIN_DRAWS`` (8) draws per chain (``--n`` below 8 times ``--chains``) the draws are written but the
+ESS and R-hat are unavailable: NaN in the npz, ``null`` in the JSON (with the reason in
+``null_reasons``), ``status`` ``not_mixed`` and a warning saying why.
 A progress bar goes to stderr when it is a terminal (``--progress`` / ``--no-progress``).
 """
 
@@ -45,7 +48,7 @@ def cmd_sample(args: argparse.Namespace) -> int:
 
     from threadpoolctl import threadpool_limits
 
-    from fneopt.sampling.diagnostics import MixingWarning
+    from fneopt.sampling.diagnostics import MIN_DRAWS, MixingWarning
     from fneopt.sampling.sampler import sample
 
     t_start = time.perf_counter()
@@ -71,11 +74,18 @@ def cmd_sample(args: argparse.Namespace) -> int:
         finally:
             if bar is not None:
                 bar.close()
+    diag = result.diagnostics
     mixing = [str(w.message) for w in caught if issubclass(w.category, MixingWarning)]
+    reasons = {"n_solves": "the hull and the centre take a varying number of solves (not counted)"}
+    if not diag.enough_draws:
+        # the sampler's warning names its own argument; on the command line it is --n
+        api, cli = diag.unavailable_reason("n_samples"), diag.unavailable_reason("--n")
+        mixing = [cli if text == api else text for text in mixing]
+        reasons.update(dict.fromkeys(("min_ess", "max_rhat", "ess_per_second"), cli))
     t_out = time.perf_counter()
     arrays = _arrays(args, model, result)
     summary = result.summary()
-    arrays.update(min_ess=np.float64(summary["min_ess"]), max_rhat=np.float64(summary["max_rhat"]),
+    arrays.update(min_ess=np.float64(diag.min_ess), max_rhat=np.float64(diag.max_rhat),
                   seconds=np.float64(result.seconds), seed=np.int64(args.seed), thin=np.int64(result.thin),
                   center_radius=np.float64(summary.get("center_radius", np.nan)))
     np.savez(args.out, **arrays)   # uncompressed: float draws hardly compress and zlib costs seconds
@@ -83,18 +93,20 @@ def cmd_sample(args: argparse.Namespace) -> int:
     summary["timings"]["process"] = time.perf_counter() - t_start
     m = model.n_contacts
     rows = result.w.shape[0]
-    summary.update(out=args.out, mixed=not mixing, warnings=mixing)
+    summary.update(out=args.out, mixed=diag.enough_draws and not mixing, warnings=mixing)
     if args.json:
         violations = summary.pop("max_violation")
-        print_json({"status": "ok" if not mixing else "not_mixed", "message": "; ".join(mixing),
+        print_json({"status": "ok" if summary["mixed"] else "not_mixed", "message": "; ".join(mixing),
                     "n_solves": None, "samples": summary.pop("rows"), **summary, "residuals": violations,
-                    "max_residual": max(violations.values(), default=0.0)},
-                   {"n_solves": "the hull and the centre take a varying number of solves (not counted)"})
+                    "max_residual": max(violations.values(), default=0.0)}, reasons)
     else:
         print(f"{net.source}: {rows} samples of {m} load-bearing contacts ({result.n_chains} chains, "
               f"thin {result.thin}, dimension {result.poly.dim}) in {result.seconds:.2f} s")
-        print(f"  min bulk ESS {summary['min_ess']:.1f}, max R-hat {summary['max_rhat']:.4f}, "
-              f"{summary['ess_per_second']:.1f} ESS/s; wrote {args.out}")
+        if diag.enough_draws:
+            print(f"  min bulk ESS {diag.min_ess:.1f}, max R-hat {diag.max_rhat:.4f}, "
+                  f"{summary['ess_per_second']:.1f} ESS/s; wrote {args.out}")
+        else:
+            print(f"  ESS and R-hat not available (fewer than {MIN_DRAWS} draws per chain); wrote {args.out}")
         for text in mixing:
             print(f"  warning: {text}")
     return 0
@@ -130,15 +142,22 @@ def _arrays(args: argparse.Namespace, model, result) -> dict[str, np.ndarray]:
         if ft is not None:
             arrays["ft"] = ft
         return arrays
-    arrays.update(fn_mean=fn.mean(axis=0), fn_std=fn.std(axis=0, ddof=1), rows=np.int64(fn.shape[0]))
+    arrays.update(fn_mean=fn.mean(axis=0), fn_std=_std(fn), rows=np.int64(fn.shape[0]))
     if ft is not None:
-        arrays.update(ft_mean=ft.mean(axis=0), ft_std=ft.std(axis=0, ddof=1))
+        arrays.update(ft_mean=ft.mean(axis=0), ft_std=_std(ft))
     live = np.flatnonzero(fn.max(axis=0) > 0)
     if live.size:
         hist = force_distribution(fn, result.chain, contacts=live)
         arrays.update(pf_edges=hist.edges, pf_density=hist.density, pf_error=hist.error,
                       pf_scale=np.float64(hist.scale))
     return arrays
+
+
+def _std(values: np.ndarray) -> np.ndarray:
+    """Sample standard deviation over the rows (axis 0); NaN, without a warning, from a single row."""
+    if values.shape[0] < 2:
+        return np.full(values.shape[1:], np.nan)
+    return values.std(axis=0, ddof=1)
 
 
 class _ProgressBar:

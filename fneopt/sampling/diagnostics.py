@@ -15,12 +15,16 @@ parameter at once (vectorised; parameters are processed in blocks to bound memor
   ``sqrt(((n - 1)/n W + B/n) / W)`` over the split chains.
 
 Constant parameters get NaN (their ESS and R-hat are undefined) and are skipped by
-:func:`check_mixing`.
+:func:`check_mixing`. So does every parameter of chains shorter than :data:`MIN_DRAWS`: the bulk
+ESS needs split halves of 4 draws (as arviz), split R-hat halves of 2; no function raises on short
+or empty chains, and :func:`diagnose` marks such figures unavailable (:attr:`Diagnostics.enough_draws`)
+and :func:`check_mixing` warns about them.
 """
 
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,11 +35,15 @@ from scipy.special import ndtri
 RHAT_LIMIT = 1.01
 #: ESS below this per chain counts as too small (Vehtari et al. 2021 suggest 100 per chain)
 ESS_PER_CHAIN = 100
+#: draws per chain the diagnostics need: the chains are split in halves and the bulk ESS of
+#: :func:`ess_bulk` takes at least 4 draws per half (arviz's ``min_draws=4`` on the split chains);
+#: split R-hat alone would need 4 per chain (halves of 2). Shorter chains give NaN, never an error.
+MIN_DRAWS = 8
 _BLOCK = 256
 
 
 class MixingWarning(UserWarning):
-    """The chains have not mixed: R-hat above the limit or too few effective samples."""
+    """The chains have not mixed: R-hat above the limit, too few effective samples, or too few draws to tell."""
 
 
 def _as3d(draws: np.ndarray) -> np.ndarray:
@@ -48,14 +56,28 @@ def _as3d(draws: np.ndarray) -> np.ndarray:
 
 
 def split_chains(draws: np.ndarray) -> np.ndarray:
-    """Each chain cut into its first and second half (the middle draw dropped when odd)."""
+    """Each chain cut into its first and second half (the middle draw dropped when odd).
+
+    Parameters
+    ----------
+    draws
+        Shape (chains, draws) or (chains, draws, params).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (2 chains, draws // 2, params); zero draws when a chain has fewer than 2.
+    """
     a = _as3d(draws)
     half = a.shape[1] // 2
     return np.concatenate([a[:, :half], a[:, a.shape[1] - half:]], axis=0)
 
 
 def _constant(a: np.ndarray) -> np.ndarray:
+    """Per parameter of (chains, draws, params) ``a``: whether it never varies (True when there are no draws)."""
     flat = a.reshape(-1, a.shape[2])
+    if not flat.shape[0]:
+        return np.ones(a.shape[2], dtype=bool)
     span = flat.max(axis=0) - flat.min(axis=0)
     return span <= 1e-14 * np.maximum(np.abs(flat).max(axis=0), 1e-300)
 
@@ -77,7 +99,7 @@ def _mean_autocov(a: np.ndarray) -> np.ndarray:
 def _ess_block(a: np.ndarray) -> np.ndarray:
     """ESS of the mean for (chains, draws, params) ``a`` (no splitting here)."""
     n_chain, n, p = a.shape
-    if n < 4:
+    if n < MIN_DRAWS // 2:
         return np.full(p, np.nan)
     acov = _mean_autocov(a)                                                  # (n, p), mean over chains
     chain_mean = a.mean(axis=1)
@@ -105,8 +127,12 @@ def _ess_block(a: np.ndarray) -> np.ndarray:
     return total / tau
 
 
-def _blockwise(a: np.ndarray, fn) -> np.ndarray:
+def _blockwise(a: np.ndarray, fn: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """``fn`` of the non-constant parameters of split chains ``a``, in blocks; NaN for the others and
+    for every parameter when the halves are shorter than ``MIN_DRAWS // 2``."""
     out = np.full(a.shape[2], np.nan)
+    if a.shape[1] < MIN_DRAWS // 2:
+        return out
     const = _constant(a)
     for start in range(0, a.shape[2], _BLOCK):
         sl = slice(start, start + _BLOCK)
@@ -168,6 +194,8 @@ def ess_bulk_and_rhat(draws: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     p = a.shape[2]
     ess = np.full(p, np.nan)
     r = np.full(p, np.nan)
+    if a.shape[1] < 2:       # halves of fewer than 2 draws: neither figure is defined
+        return ess, r
     const = _constant(a)
     for start in range(0, p, _BLOCK):
         idx = np.arange(p)[start:start + _BLOCK][~const[start:start + _BLOCK]]
@@ -193,7 +221,7 @@ class Diagnostics:
     chains, draws
         Chains and draws per chain the figures come from.
     mixed
-        ``max_rhat <= rhat_limit`` and ``min_ess >= ess_limit``.
+        ``max_rhat <= rhat_limit`` and ``min_ess >= ess_limit`` (False when they are unavailable).
     rhat_limit, ess_limit
         The thresholds used.
     """
@@ -208,28 +236,121 @@ class Diagnostics:
     rhat_limit: float
     ess_limit: float
 
+    @property
+    def enough_draws(self) -> bool:
+        """Whether the chains are long enough for the diagnostics (:data:`MIN_DRAWS` draws each)."""
+        return self.draws >= MIN_DRAWS
+
+    def unavailable_reason(self, option: str = "n_samples") -> str:
+        """Why ``min_ess`` and ``max_rhat`` are unavailable, naming ``option``; empty when they are available.
+
+        Parameters
+        ----------
+        option
+            The option that sets the number of draws, as the caller knows it (``--n`` on the command line).
+        """
+        if self.enough_draws:
+            return "" if np.isfinite(self.max_rhat) else "every variable is constant"
+        return too_few_draws_message(self.chains, self.draws, option)
+
     def as_dict(self) -> dict[str, float | int | bool]:
+        """The worst values, the chain sizes and the thresholds (NaN where a figure is unavailable)."""
         return {"min_ess": self.min_ess, "max_rhat": self.max_rhat, "chains": self.chains, "draws": self.draws,
-                "mixed": self.mixed, "rhat_limit": self.rhat_limit, "ess_limit": self.ess_limit}
+                "min_draws": MIN_DRAWS, "mixed": self.mixed, "rhat_limit": self.rhat_limit,
+                "ess_limit": self.ess_limit}
+
+
+def too_few_draws_message(chains: int, draws: int, option: str = "n_samples") -> str:
+    """The one-line reason why chains of ``draws`` draws get no ESS and R-hat.
+
+    Parameters
+    ----------
+    chains
+        Number of chains.
+    draws
+        Draws of the shortest chain.
+    option
+        The option that sets the number of draws (named in the advice).
+
+    Returns
+    -------
+    str
+        E.g. ``too few draws for the convergence diagnostics: 1 draw per chain (the shortest of 4),
+        bulk ESS and split R-hat need at least 8 per chain (n_samples >= 32); ESS and R-hat are not
+        available``.
+    """
+    return (f"too few draws for the convergence diagnostics: {draws} draw{'s' if draws != 1 else ''} per chain "
+            f"(the shortest of {chains}), bulk ESS and split R-hat need at least {MIN_DRAWS} per chain "
+            f"({option} >= {MIN_DRAWS * chains}); ESS and R-hat are not available")
+
+
+def summarise(ess: np.ndarray, r: np.ndarray, chains: int, draws: int, rhat_limit: float = RHAT_LIMIT,
+              ess_limit: float | None = None) -> Diagnostics:
+    """The :class:`Diagnostics` of per-parameter ``ess`` and ``r`` (NaN where undefined).
+
+    Parameters
+    ----------
+    ess, r
+        Bulk ESS and R-hat per parameter.
+    chains, draws
+        Chains and (common) draws per chain they come from.
+    rhat_limit, ess_limit
+        Thresholds; ``ess_limit`` defaults to :data:`ESS_PER_CHAIN` times ``chains``.
+
+    Returns
+    -------
+    Diagnostics
+        With NaN worst values and ``mixed`` False when no parameter has both figures (constant
+        parameters, or chains shorter than :data:`MIN_DRAWS`).
+    """
+    limit = float(ESS_PER_CHAIN * chains if ess_limit is None else ess_limit)
+    live = np.isfinite(ess) & np.isfinite(r)
+    if draws < MIN_DRAWS:
+        live[:] = False
+    min_ess = float(np.min(ess[live])) if live.any() else float("nan")
+    max_rhat = float(np.max(r[live])) if live.any() else float("nan")
+    mixed = bool(live.any() and max_rhat <= rhat_limit and min_ess >= limit)
+    return Diagnostics(ess, r, min_ess, max_rhat, int(chains), int(draws), mixed, float(rhat_limit), limit)
 
 
 def diagnose(draws: np.ndarray, rhat_limit: float = RHAT_LIMIT, ess_limit: float | None = None) -> Diagnostics:
     """ESS and R-hat of every parameter of ``draws`` (chains, draws[, params]).
 
-    ``ess_limit`` defaults to :data:`ESS_PER_CHAIN` times the number of chains.
+    Parameters
+    ----------
+    draws
+        Shape (chains, draws) or (chains, draws, params); chains shorter than :data:`MIN_DRAWS`
+        give NaN figures (see :attr:`Diagnostics.enough_draws`), not an error.
+    rhat_limit
+        R-hat above this counts as not mixed.
+    ess_limit
+        Bulk ESS below this counts as too small; default :data:`ESS_PER_CHAIN` times the number of chains.
+
+    Returns
+    -------
+    Diagnostics
+        Per-parameter figures and their worst values.
     """
     a = _as3d(draws)
     ess, r = ess_bulk_and_rhat(a)
-    limit = float(ESS_PER_CHAIN * a.shape[0] if ess_limit is None else ess_limit)
-    live = np.isfinite(ess) & np.isfinite(r)
-    min_ess = float(np.min(ess[live])) if live.any() else float("nan")
-    max_rhat = float(np.max(r[live])) if live.any() else float("nan")
-    mixed = bool(live.any() and max_rhat <= rhat_limit and min_ess >= limit)
-    return Diagnostics(ess, r, min_ess, max_rhat, int(a.shape[0]), int(a.shape[1]), mixed, float(rhat_limit), limit)
+    return summarise(ess, r, int(a.shape[0]), int(a.shape[1]), rhat_limit, ess_limit)
 
 
-def check_mixing(diag: Diagnostics, stacklevel: int = 2) -> None:
-    """Emit a :class:`MixingWarning` when the chains have not mixed."""
+def check_mixing(diag: Diagnostics, stacklevel: int = 2, option: str = "n_samples") -> None:
+    """Emit a :class:`MixingWarning` when the chains have not mixed or are too short to tell.
+
+    Parameters
+    ----------
+    diag
+        The diagnostics of a run.
+    stacklevel
+        Of the warning, counted from the caller.
+    option
+        The option that sets the number of draws, named in the too-few-draws warning.
+    """
+    if not diag.enough_draws:
+        warnings.warn(too_few_draws_message(diag.chains, diag.draws, option), MixingWarning, stacklevel=stacklevel + 1)
+        return
     if diag.mixed or not np.isfinite(diag.max_rhat):
         return
     warnings.warn(

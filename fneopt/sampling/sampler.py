@@ -32,7 +32,7 @@ from fneopt.center import ChebyshevCenter, chebyshev_center, forces_in_input_ord
 from fneopt.errors import ModelError
 from fneopt.model import ForceModel
 from fneopt.polytope import ReducedPolytope, Target, reduce
-from fneopt.sampling.diagnostics import ESS_PER_CHAIN, RHAT_LIMIT, Diagnostics, check_mixing, ess_bulk_and_rhat
+from fneopt.sampling.diagnostics import MIN_DRAWS, RHAT_LIMIT, Diagnostics, check_mixing, ess_bulk_and_rhat, summarise
 from fneopt.sampling.hit_and_run import DIRECTIONS, ENGINES, HitAndRun
 from fneopt.sampling.local_basis import LocalPolytope, reduce_local
 from fneopt.sampling.rounding import Rounding, covariance_rounding, dikin_rounding
@@ -210,7 +210,14 @@ class SampleResult:
         return out
 
     def summary(self) -> dict[str, Any]:
+        """The run in plain values: sizes, walk, rounding, diagnostics, timings, worst residuals.
+
+        When the chains are too short for the diagnostics (fewer than
+        :data:`~fneopt.sampling.diagnostics.MIN_DRAWS` draws each) ``diagnostics_available`` is
+        False and ``min_ess``, ``max_rhat`` and ``ess_per_second`` are None.
+        """
         d = self.diagnostics
+        available = d.enough_draws
         out: dict[str, Any] = {
             "rows": int(self.w.shape[0]),
             "chains": self.n_chains,
@@ -229,12 +236,15 @@ class SampleResult:
             "rounding_choice": self.rounding_choice,
             "ess_target": self.ess_target,
             **d.as_dict(),
+            "diagnostics_available": available,
             "ess_per_second": d.min_ess / self.seconds if self.seconds > 0 else float("nan"),
             "seconds": self.seconds,
             "timings": dict(self.timings),
             "max_violation": self.max_violation(),
             "slowest": self.slowest(),
         }
+        if not available:
+            out.update(min_ess=None, max_rhat=None, ess_per_second=None)
         if self.center is not None:
             out["center_radius"] = self.center.radius
         return out
@@ -313,7 +323,10 @@ def sample(
         :class:`~fneopt.model.ForceModel` or :class:`~fneopt.solve.ConicProblem` (bounded).
     n_samples
         Total number of recorded draws over all chains (chain lengths differ by at most one).
-        Required unless ``ess`` is given.
+        Required unless ``ess`` is given. The ESS and R-hat need
+        :data:`~fneopt.sampling.diagnostics.MIN_DRAWS` (8) draws in every chain: with fewer the
+        draws are returned with NaN diagnostics (``diagnostics.enough_draws`` False) and a
+        :class:`~fneopt.sampling.diagnostics.MixingWarning` says so.
     seed
         Integer seed or a numpy Generator; the run is reproducible given it and the options
         (not on ``threads``).
@@ -341,8 +354,9 @@ def sample(
         A precomputed :func:`~fneopt.polytope.reduce` of ``target``.
     warn
         Emit a :class:`~fneopt.sampling.diagnostics.MixingWarning` when R-hat exceeds
-        ``rhat_limit`` or the smallest bulk ESS is below ``ess_limit`` (default 100 per chain;
-        ``ess`` when given).
+        ``rhat_limit``, the smallest bulk ESS is below ``ess_limit`` (default 100 per chain;
+        ``ess`` when given) or the chains are too short for either (``n_samples`` below
+        ``MIN_DRAWS * chains``).
     engine
         ``numba`` (compiled coordinate steps, the default) or ``numpy`` (the vectorised reference);
         see :mod:`~fneopt.sampling.hit_and_run`. Both sample the same chain up to rounding. The
@@ -563,16 +577,16 @@ def _run_to_ess(poly: ReducedPolytope | LocalPolytope, walker: HitAndRun | Spars
 
 
 def _diagnose(poly: ReducedPolytope | LocalPolytope, w: np.ndarray, rhat_limit: float, ess_limit: float | None) -> Diagnostics:
-    """Bulk ESS and R-hat of every full-space variable of draws ``w`` (chains, draws, dim), in blocks."""
+    """Bulk ESS and R-hat of every full-space variable of draws ``w`` (chains, draws, dim), in blocks.
+
+    Chains shorter than :data:`~fneopt.sampling.diagnostics.MIN_DRAWS` get NaN figures without
+    being transformed (no draws may be there at all).
+    """
     n = poly.n_vars
     ess = np.full(n, np.nan)
     r = np.full(n, np.nan)
-    for a in range(0, n, _VAR_BLOCK):
-        idx = slice(a, min(a + _VAR_BLOCK, n))
-        ess[idx], r[idx] = ess_bulk_and_rhat(poly.full_columns(w, idx))
-    limit = float(ESS_PER_CHAIN * w.shape[0] if ess_limit is None else ess_limit)
-    live = np.isfinite(ess) & np.isfinite(r)
-    min_ess = float(np.min(ess[live])) if live.any() else float("nan")
-    max_rhat = float(np.max(r[live])) if live.any() else float("nan")
-    mixed = bool(live.any() and max_rhat <= rhat_limit and min_ess >= limit)
-    return Diagnostics(ess, r, min_ess, max_rhat, int(w.shape[0]), int(w.shape[1]), mixed, float(rhat_limit), limit)
+    if w.shape[1] >= MIN_DRAWS:
+        for a in range(0, n, _VAR_BLOCK):
+            idx = slice(a, min(a + _VAR_BLOCK, n))
+            ess[idx], r[idx] = ess_bulk_and_rhat(poly.full_columns(w, idx))
+    return summarise(ess, r, int(w.shape[0]), int(w.shape[1]), rhat_limit, ess_limit)
