@@ -8,11 +8,13 @@ all of them (the output says by how much):
 - (c) a warm-started HiGHS loop: one model, change the cost, re-solve (LPs only);
 - (d) COBRApy-style: the warm loop (c) in one process per core, each on its share of the LPs.
 
-fneopt: ``certified_bounds`` at ``--error 1e-6`` (every bound certified to 1e-6 <f>) and
-``--exact`` (vertex-exact), on every core; with ``--engine-sample K`` on K random contacts and
-extrapolated by M / K (conservative: K max solutions prove fewer minima than M). The per-solve
-limit is (LPs fneopt solved) x (the fastest cold single solve of the case, Clarabel or HiGHS
-interior point) / cores: no sweep that solves those LPs one by one can be faster.
+fneopt: :func:`fneopt.bounds` at ``error=1e-6`` (every bound certified to 1e-6 <f>) and
+``exact=True`` (vertex-exact), on every core; with ``--engine-sample K`` on K random contacts
+(``bounds(sample=K, seed=1)``) and extrapolated by M / K (conservative: K max solutions prove
+fewer minima than M). Its LP count is every solver call (``BoundsResult.total_solves``: every
+path and the aggregate minima). The per-solve limit is (LPs fneopt solved) x (the fastest cold
+single solve of the case, Clarabel or HiGHS interior point) / cores: no sweep that solves those
+LPs one by one can be faster.
 
 Errors: the largest difference between fneopt's bounds and vertex (HiGHS) solutions of sampled
 objectives of the contacts it bounded, in <f>, beside its certified width.
@@ -38,9 +40,11 @@ from fneopt.model import ForceModel, build_model
 from fneopt.scenes import triangular
 from fneopt.scenes.jammed import jammed
 from fneopt.solve import SolverOptions, get_backend, minimize
-from fneopt.sweep import Selection, certified_bounds, default_workers
+from fneopt.sweep import bounds, default_workers
 
 DATA = Path(__file__).resolve().parent.parent / "data"
+#: table rows with bounds (not pruned rattlers, not unbounded)
+BOUNDED = ("certified", "uncertified")
 
 
 def make_case(name: str) -> ForceModel:
@@ -114,15 +118,16 @@ def fastest_cold(model: ForceModel, tasks) -> tuple[float, str]:
 
 
 def run_engine(model, exact: bool, k: int, seed: int, components):
-    selection = Selection(sample=k, seed=seed, components=components) if k else Selection(components=components)
-    result = certified_bounds(model, error=None if exact else 1e-6, selection=selection)
+    """fneopt.bounds (certified to 1e-6 <f>, or vertex-exact) on every contact or k random ones; extrapolated."""
+    sample = dict(sample=k, seed=seed) if k else {}
+    result = bounds(model, error=1e-6, exact=exact, components=components, **sample)
     factor = model.n_contacts / k if k else 1.0
-    return result, result.seconds * factor, sum(result.n_solves.values()) * factor
+    return result, result.seconds * factor, result.total_solves * factor
 
 
 def vertex_error(model, result, rng, n: int) -> float:
     """Largest |fneopt bound - vertex value| over n sampled objectives of the bounded contacts, <f>."""
-    table = result.table[result.table["status"] == "optimal"]
+    table = result.table[result.table["status"].isin(BOUNDED)]
     if model.has_cones or not len(table):
         return float("nan")
     picks = table.index[rng.choice(len(table), size=min(n, len(table)), replace=False)]
@@ -158,7 +163,8 @@ def run_case(name: str, sample: int, engine_sample: int, exact_sample: int, rng,
     limit = lps_e * t_cold / cores
     note = f" (on {engine_sample} contacts, x{model.n_contacts / engine_sample:.1f})" if engine_sample else ""
     err = vertex_error(model, engine, rng, 6)
-    print(f"   fneopt --error 1e-6{note}: {t_e:9.1f} s  [{lps_e:.0f} LPs: {engine.n_solves}; "
+    by_path = {path: n for path, n in engine.n_solves.items() if n}
+    print(f"   fneopt --error 1e-6{note}: {t_e:9.1f} s  [{lps_e:.0f} LPs: {by_path}; "
           f"{engine.mins_proven} mins proven; setup {engine.setup_seconds:.1f} s]", flush=True)
     print(f"      certified width <= {engine.worst_width / engine.mean_force:.1e} <f>, error vs vertex "
           f"{err:.1e} <f>, status {engine.status}")
@@ -182,7 +188,7 @@ def dask_scaling(name: str, k: int) -> None:
     times = {}
     for workers in (1, 2):
         start = time.perf_counter()
-        certified_bounds(model, selection=Selection(sample=k, seed=2), workers=workers, dask=True)
+        bounds(model, sample=k, seed=2, workers=workers, dask=True)
         times[workers] = time.perf_counter() - start
     print(f"\n== dask LocalCluster on {name}, {k} contacts (cluster start-up included): 1 worker {times[1]:.1f} s, "
           f"2 workers {times[2]:.1f} s, speed-up {times[1] / times[2]:.2f}x")

@@ -7,7 +7,7 @@ about 0.2 s; loading every analysis takes about 0.8 s)::
 
     net = fneopt.scenes.triangular(6)
     model = fneopt.build_model(net, mu=0.3)
-    bounds = fneopt.contact_bounds(model)
+    result = fneopt.bounds(model)  # every min and max, certified to 1e-6 <f>
 
 Conventions (units, signs, the order of forces) are in docs/conventions.md.
 """
@@ -33,8 +33,10 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "build_model": ("fneopt.model", "build_model"),
     "ConeApproximation": ("fneopt.model", "ConeApproximation"),
     "ForceModel": ("fneopt.model", "ForceModel"),
-    "contact_bounds": ("fneopt.bounds", "contact_bounds"),
-    "fast_contact_bounds": ("fneopt.fast_bounds", "fast_contact_bounds"),
+    "bounds": ("fneopt.sweep", "bounds"),
+    "BoundsResult": ("fneopt.sweep", "BoundsResult"),
+    "contact_bounds": ("fneopt.sweep.legacy", "contact_bounds"),
+    "fast_contact_bounds": ("fneopt.sweep.legacy", "fast_contact_bounds"),
     "chebyshev_center": ("fneopt.center", "chebyshev_center"),
     "force_space": ("fneopt.space", "force_space"),
     "max_shear": ("fneopt.shear", "max_shear"),
@@ -65,9 +67,11 @@ def __dir__() -> list[str]:
 
 
 __all__ = [
+    "BoundsResult",
     "ConeApproximation",
     "ForceModel",
     "SolverOptions",
+    "bounds",
     "build_model",
     "chebyshev_center",
     "check_forces",

@@ -80,33 +80,34 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """The main job on built-in scenes: a triangular lattice and a jammed packing."""
-    from fneopt.bounds import contact_bounds
     from fneopt.model import build_model
     from fneopt.scenes import triangular
     from fneopt.scenes.jammed import jammed
     from fneopt.space import force_space
+    from fneopt.sweep import bounds
 
     print("fneopt demo: per-contact force bounds and indeterminacy on built-in scenes\n")
     lattice = triangular(args.L)
     model = build_model(lattice)
     fs = force_space(model)
-    res = contact_bounds(model)
+    res = bounds(model, exact=True, backend="highs")
     t = res.table
     print(f"1. {lattice.source}, frictionless, isotropic stress with <f> = 1")
     print(f"   N_w = {fs.n_w} (N - 1 = {lattice.n_grains - 1}); every contact: min {t['min'].min():.3g}.."
           f"{t['min'].max():.3g}, max {t['max'].min():.6g}..{t['max'].max():.6g} (exact: 0 and L = {args.L})")
-    print(f"   <eta> = {res.eta_mean:.6g}; {res.lps_solved} LPs in {res.seconds:.2f} s; "
+    print(f"   <eta> = {res.eta_mean:.6g}; {res.status}: {res.total_solves} LPs in {res.seconds:.2f} s; "
           f"worst residual {res.residuals.max:.1e}\n")
     for k, (mu, n) in enumerate(((None, args.n), (0.5, args.n_frictional))):
         net = jammed(n, 2, pressure=args.pressure, seed=args.seed)
         model = build_model(net, mu=mu)
         fs = force_space(model, implicit=False)
-        res = contact_bounds(model, threads=1 if model.frictional else 2)
+        res = bounds(model, workers=2)
         label = "frictionless" if mu is None else f"mu = {mu}"
         print(f"{2 + k}. {net.source}, {label}")
         print(f"   {model.prune_report}; z = {fs.z:.3f} (z_iso = {fs.z_iso:g}); N_w = {fs.n_w}")
         by = ", ".join(f"<eta_{c}> = {v:.4g}" for c, v in res.eta_mean_by_component.items())
-        print(f"   {by}; {res.lps_solved} LPs in {res.seconds:.2f} s; worst residual {res.residuals.max:.1e}\n")
+        print(f"   {by}; {res.status} to {res.error:g} <f> (widest interval {res.worst_width / res.mean_force:.1e} <f>): "
+              f"{res.total_solves} solves in {res.seconds:.2f} s; worst residual {res.residuals.max:.1e}\n")
     print("Next: `fneopt scene jammed --n 1000 --out net.json && fneopt bounds net.json --out bounds.csv`")
     return 0
 

@@ -271,7 +271,7 @@ def fallback_backend(problem: ConicProblem, failed: str) -> tuple[str, SolverOpt
     """Backend and options to re-solve with after ``failed`` stopped short of its tolerance.
 
     LPs go to HiGHS (a simplex vertex, exact to rounding); cones, or an LP that HiGHS itself could
-    not finish, to a fresh Clarabel at :data:`FALLBACK_TOLERANCE` (as :mod:`fneopt.bounds` does).
+    not finish, to a fresh Clarabel at :data:`FALLBACK_TOLERANCE`.
     """
     if problem.has_cones or failed == "highs":
         return "clarabel", SolverOptions(tolerance=FALLBACK_TOLERANCE)
@@ -283,7 +283,8 @@ def solve_with_fallback(problem: ConicProblem, cost: np.ndarray, solver: str = "
     """Verified minimum of ``cost @ x`` over ``problem`` and the name of the backend that found it.
 
     The backend is :func:`pick_backend`'s. A stop short of its tolerance (status INACCURATE, e.g.
-    Clarabel's AlmostSolved on a thin polytope), or an 'optimal' point that fails verification
+    Clarabel's AlmostSolved on a thin polytope, or its iteration cap on an empty one), or an
+    'optimal' point that fails verification
     (HiGHS on the homogenised implicit-equality LP of a polytope ~1e-6 from empty: the scale
     ``lam`` ~ 1e6 turns its relative feasibility tolerance into absolute residuals ~1e-6), is
     re-solved once by :func:`fallback_backend`; any other failure is raised.
@@ -301,7 +302,7 @@ def solve_with_fallback(problem: ConicProblem, cost: np.ndarray, solver: str = "
     try:
         return minimize(session, cost, tol), backend.name
     except (SolverError, VerificationError) as exc:
-        if isinstance(exc, SolverError) and exc.status != Status.INACCURATE.value:
+        if isinstance(exc, SolverError) and exc.status not in (Status.INACCURATE.value, Status.ITERATION_LIMIT.value):
             raise
         name, fb_options = fallback_backend(problem, backend.name)
         fb = get_backend(name, problem)  # type: ignore[arg-type]

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fneopt.errors import FneoptError
+from fneopt.errors import FneoptError, ModelError
 
 #: the ``format`` field of every task file
 TASK_FORMAT = "fneopt-scan-task/1"
@@ -146,9 +146,30 @@ def _check_tasks(tasks: Sequence[Mapping]) -> list[dict[str, Any]]:
     return plain
 
 
+def require_dask() -> None:
+    """Refuse, in one line, a dask run without dask.distributed installed.
+
+    Raises
+    ------
+    ModelError
+        dask.distributed is not installed (it is the ``dask`` extra).
+    """
+    import importlib.util
+
+    if importlib.util.find_spec("dask") is None or importlib.util.find_spec("distributed") is None:
+        raise ModelError("--dask / --scheduler need dask.distributed: pip install 'fneopt[dask]'")
+
+
 @contextmanager
 def dask_client(scheduler: str | None, n_workers: int, threads_per_worker: int):
-    """A ``dask.distributed.Client``: a new LocalCluster on loopback, or one connected to ``scheduler``."""
+    """A ``dask.distributed.Client``: a new LocalCluster on loopback, or one connected to ``scheduler``.
+
+    Raises
+    ------
+    ModelError
+        dask.distributed is not installed (it is the ``dask`` extra).
+    """
+    require_dask()
     import dask
     from dask.distributed import Client, LocalCluster
 

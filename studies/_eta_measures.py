@@ -1,11 +1,12 @@
 """The three indeterminacy measures of one packing's force network ensemble, with their accuracy.
 
 - ``eta_3`` (bounds): the mean over contacts of ``(max - min) / <f_n>`` for every force component,
-  from certified bounds (each end within ``error`` <f> of the exact optimum) of a random sample
-  of ``K`` load-bearing contacts; the mean has a 95% t interval with the finite-population
-  correction (:func:`fneopt.sweep.sampled.mean_interval`); ``<f_n>`` is the mean normal force
-  of the DEM's balanced network (a constant of the packing, so the interval is exact for the
-  sample mean). Given by component: ``n``, ``t`` (the tangential components: one in 2D, two in 3D,
+  from certified bounds (each end within ``error`` <f> of the exact optimum;
+  :func:`fneopt.bounds`) of a random sample of ``K`` load-bearing contacts; the mean has a 95% t
+  interval with the finite-population correction (:func:`mean_interval`, the interval of
+  :mod:`fneopt.sweep.sampled` for a fixed sample); ``<f_n>`` is the mean normal force of the
+  DEM's balanced network (a constant of the packing, so the interval is exact for the sample
+  mean). Given by component: ``n``, ``t`` (the tangential components: one in 2D, two in 3D,
   averaged per contact) and ``all`` (every component of a contact, averaged per contact).
 - ``eta_1``, ``eta_2`` (uniform samples, :mod:`fneopt.sampling.statistics`):
   ``eta_1 = sqrt(sum_k Var f_k) / ||<F>||`` and ``eta_2 = <||F_a - F_b||> / ||<F>||`` over every
@@ -23,6 +24,8 @@ import numpy as np
 
 #: confidence level of the sampled eta_3 interval (that of :mod:`fneopt.sweep.sampled`)
 LEVEL = 0.95
+#: table rows with bounds (not pruned rattlers, not unbounded)
+BOUNDED = ("certified", "uncertified")
 #: largest ensemble dimension the chains are run for. Measured here (2D jammed N = 1000, mu = 0.3,
 #: dimension 1117): 2e7 coordinate hit-and-run steps gave a smallest bulk ESS of 5 (R-hat 2.2), and
 #: Dikin rounding 5 after 4e6 steps: the autocorrelation time is ~3 dim^2 steps, so ESS 200 needs
@@ -31,21 +34,40 @@ LEVEL = 0.95
 DIM_CAP = 200
 
 
+def mean_interval(values: np.ndarray, population: int) -> tuple[float, float]:
+    """Mean and 95% t half-width of a sample drawn without replacement from ``population`` values.
+
+    The finite-population correction ``sqrt((M - K) / (M - 1))`` makes the half-width 0 when every
+    value is drawn; one value gives an infinite half-width (0 if it is the whole population).
+    """
+    import scipy.stats
+
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    k = v.size
+    if k == 0:
+        return float("nan"), float("nan")
+    if k == 1:
+        return float(v[0]), float("inf") if population > 1 else 0.0
+    fpc = np.sqrt(max(population - k, 0) / max(population - 1, 1))
+    half = scipy.stats.t.ppf(0.5 + LEVEL / 2, k - 1) * v.std(ddof=1) / np.sqrt(k) * fpc
+    return float(v.mean()), float(half)
+
+
 def eta3_from_bounds(model: Any, sample: int, seed: int, mean_fn: float, *, error: float = 1e-6
                      ) -> tuple[dict[str, Any], Any]:
     """Certified bounds of ``sample`` random load-bearing contacts and the eta_3 they give.
 
-    ``mean_fn`` is the normalisation <f_n> (force units). The draw is
-    :func:`fneopt.sweep.sampled.sampled_eta`'s (a prefix of one random permutation of the
+    ``mean_fn`` is the normalisation <f_n> (force units). The draw is that of
+    ``fneopt.bounds(model, sample=K, seed=seed)`` (a prefix of one random permutation of the
     contacts, from ``seed``), so the same seed bounds the same contacts.
     """
-    from fneopt.sweep.sampled import mean_interval, sampled_eta
+    from fneopt.sweep import bounds
 
     population = model.n_contacts
     k = min(int(sample), population)
-    result = sampled_eta(model, k, seed, error=error, workers=1, normalisation="mean-normal")
-    bounds = result.bounds
-    table = bounds.table[bounds.table["status"] == "optimal"]
+    result = bounds(model, error=error, sample=k, seed=seed, workers=1, normalisation="mean-normal")
+    table = result.table[result.table["status"].isin(BOUNDED)]
     # max - min of a one-network (isostatic) contact is rounding noise of either sign: clip at 0
     spread = ((table["max"] - table["min"]) / mean_fn).clip(lower=0.0)
     comp = table.index.get_level_values("component")
@@ -59,13 +81,13 @@ def eta3_from_bounds(model: Any, sample: int, seed: int, mean_fn: float, *, erro
     live = mid > 1e-9 * mean_fn
     out["eta3_n_midrange"] = float(((normal["max"] - normal["min"])[live] / mid[live]).mean()) if live.any() else np.nan
     out.update({
-        "eta3_sampled_contacts": int(result.sampled), "eta3_population": int(population),
-        "eta3_status": bounds.status, "eta3_error": bounds.error,
-        "eta3_worst_width": bounds.worst_width / bounds.mean_force,
-        "eta3_residual": bounds.residuals.max, "eta3_solves": int(sum(bounds.n_solves.values())),
-        "eta3_seconds": bounds.seconds,
+        "eta3_sampled_contacts": int(result.sampled.sampled), "eta3_population": int(population),
+        "eta3_status": result.status, "eta3_error": result.error,
+        "eta3_worst_width": result.worst_width / result.mean_force,
+        "eta3_residual": result.residuals.max, "eta3_solves": int(result.total_solves),
+        "eta3_seconds": result.seconds,
     })
-    return out, bounds.table
+    return out, result.table
 
 
 def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, step_budget: float,

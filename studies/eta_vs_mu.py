@@ -116,7 +116,7 @@ def run_packing(task: Mapping[str, Any], packings: str | Path) -> dict[str, Any]
 def _outside(model: Any, net: Any, table: pd.DataFrame, recorded: tuple[np.ndarray, np.ndarray | None]) -> float:
     """Largest excess of a DEM force component over its bounds (force units; <= 0: every one inside)."""
     fn, ft = recorded
-    live = table[table["status"] == "optimal"]
+    live = table[table["status"].isin(("certified", "uncertified"))]
     position = {int(c): k for k, c in enumerate(net.contact_id)}
     worst = -np.inf
     for k, comp in enumerate(model.component_names):

@@ -9,13 +9,15 @@ inferred (:func:`fneopt.inference.infer_forces`, stress free, ``sigma = level <f
 fast path and by Clarabel, and compared with the truth: the rms error per contact of the
 measurement, of the inferred network and of the Chebyshev centre of the ensemble (what force
 balance alone gives, with the stress of the balanced DEM forces; :mod:`fneopt.center`). Finally
-the ensemble bounds (min, max of fn and ft over every balanced network; :mod:`fneopt.bounds`)
-of the first packing, for every ``--stride``-th contact: how much a measurement pins down
-compared with balance alone.
+the ensemble bounds (min, max of fn and ft over every balanced network, each certified to 1e-6
+<f>; :func:`fneopt.bounds`) of the first packing, for every ``--stride``-th contact: how much a
+measurement pins down compared with balance alone.
 
 Outputs in ``--out`` (default ``studies/results/force_inference``): ``force_inference.csv``
 (one row per inference), ``force_inference_summary.csv`` (means per noise kind and level),
-``force_inference_bounds.csv`` (bounds per contact and component), ``force_inference.png`` and
+``force_inference_bounds.csv`` (bounds per contact and component: the engine's table, its
+``width`` column the range ``(max - min) / <fn>`` and ``certified_width`` the engine's certified
+error of the bounds, force units), ``force_inference.png`` and
 ``claims.txt`` (the issue's must-hold figures, HOLDS / DOES NOT HOLD with numbers).
 
 Usage::
@@ -64,11 +66,11 @@ def packing(seed: int, n: int, cache: Path):
 
 
 def run(args: argparse.Namespace) -> int:
-    from fneopt.bounds import contact_bounds
     from fneopt.center import chebyshev_center
     from fneopt.check import balanced_stress
     from fneopt.inference import infer_forces
     from fneopt.model import build_model
+    from fneopt.sweep import bounds
 
     out = Path(args.out)
     (out / "networks").mkdir(parents=True, exist_ok=True)
@@ -121,8 +123,8 @@ def run(args: argparse.Namespace) -> int:
         if bounds_table is None:
             t0 = time.perf_counter()
             ids = model.network.contact_id[::args.stride]
-            b = contact_bounds(model, contacts=ids, threads=args.threads)
-            table = b.table.reset_index()
+            b = bounds(model, contacts=ids, workers=args.threads)
+            table = b.table.reset_index().rename(columns={"width": "certified_width"})
             table = table[table["status"] != "rattler"] if "status" in table else table
             comp = table["component"].to_numpy()
             cid = table["contact"].to_numpy()
@@ -131,8 +133,9 @@ def run(args: argparse.Namespace) -> int:
             table["width"] = (table["max"] - table["min"]) / mean_fn
             table["seed"] = seed
             bounds_table = table
-            print(f"  bounds of {len(ids)} contacts: {b.lps_solved} solves in {time.perf_counter() - t0:.1f} s; median "
-                  f"width {table['width'].median():.3f} <fn>", flush=True)
+            print(f"  bounds of {len(ids)} contacts: {b.total_solves} solves in {time.perf_counter() - t0:.1f} s, status "
+                  f"{b.status} (certified to {b.worst_width / b.mean_force:.1e} <f>); median width "
+                  f"{table['width'].median():.3f} <fn>", flush=True)
     frame = pd.DataFrame(rows)
     frame.to_csv(out / "force_inference.csv", index=False, float_format="%.6g")
     summary = frame.groupby(["kind", "level"]).agg(
@@ -224,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2], help="LAMMPS seeds of the packings")
     p.add_argument("--realisations", type=int, default=3, help="noise realisations per kind and level")
     p.add_argument("--stride", type=int, default=4, help="bounds for every stride-th contact of the first packing")
-    p.add_argument("--threads", type=int, default=2, help="solver threads of the bounds")
+    p.add_argument("--threads", type=int, default=2, help="workers of the bounds sweep")
     p.add_argument("--quick", action="store_true", help="1 packing, 1 realisation, bounds of every 20th contact")
     args = p.parse_args(argv)
     if args.quick:

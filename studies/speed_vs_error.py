@@ -1,28 +1,44 @@
 """Speed against error of the per-contact bounds: exact simplex, interior point, first-order, pyramids.
 
-Three cases, each a jammed packing (:func:`fneopt.scenes.jammed.jammed`, pressure 1e-2, seed 1)
-with its bounds computed on a fixed, seeded random subset of contacts (every component):
+Every method is one call of :func:`fneopt.bounds` (one worker), so every reported bound carries a
+certified interval (its ``width``). Three cases, each a jammed packing
+(:func:`fneopt.scenes.jammed.jammed`, pressure 1e-2, seed 1) with its bounds computed on a fixed,
+seeded random subset of contacts (every component):
 
 - ``2d-frictionless`` (``--n`` disks) and ``2d-frictional`` (the same contacts, mu = 0.5): the
-  reference is HiGHS (simplex vertices, exact to rounding). Methods: HiGHS itself; Clarabel at
-  tolerance 1e-4, 1e-6, 1e-8 (:func:`fneopt.bounds.contact_bounds`); the fast mode
-  (:func:`fneopt.fast_bounds.fast_contact_bounds`) on OSQP at eps 1e-3, 1e-4, 1e-5 and on
-  Clarabel at 1e-4, each with its certified error bound next to the measured error.
+  reference is ``bounds(exact=True, backend="highs")`` (simplex vertices, exact to rounding).
+  Methods: HiGHS itself; Clarabel at tolerance 1e-4, 1e-6, 1e-8 and OSQP (ADMM) at eps 1e-3,
+  1e-4, 1e-5, each a loose solver measured alone: ``bounds(error=1.0, backend=...,
+  options=SolverOptions(tolerance=tol))``, an error so loose that no answer goes on to a tighter
+  path (``escalated`` counts any that did); and the fast mode, ``bounds(error=1e-3,
+  backend="osqp")`` at its default tolerances (ADMM; what it leaves wider than the error goes on
+  to Clarabel, then to the crossover).
 - ``3d-frictional`` (``--n3`` spheres, mu = 0.5): the reference is Clarabel at 1e-10 on the exact
-  cone. Methods: Clarabel at 1e-4, 1e-6, 1e-8; the fast mode on Clarabel 1e-4; and inscribed
-  k-facet pyramids (k = 4, 8, 16, 32), LPs solved by Clarabel at 1e-10 (warm dual simplex took
-  200 s for k = 4 here), whose error is that of the approximation (OSQP takes no cones).
+  cone, certified to 1e-8 <f>. Methods: Clarabel at 1e-4, 1e-6, 1e-8 (alone, as above); the
+  fast mode, ``bounds(error=1e-3)`` (Clarabel: OSQP takes no cones); and inscribed k-facet
+  pyramids (k = 4, 8, 16, 32), LPs solved by Clarabel at 1e-10 (warm dual simplex took 200 s for
+  k = 4 here), whose error is that of the approximation.
 
-Columns of ``speed_vs_error.csv``: case, method, tolerance (solver eps, NaN for simplex),
-facets (pyramids, else 0), seconds, n_lps, max_eta_error (max |eta - eta_ref| over components;
-normal: midrange, tangential: mean normal midrange), max_bound_error_over_f (max |bound -
-bound_ref| / <f>, <f> = the model's force scale), certified_bound (the fast mode's certified
-bound of that error, / <f>; NaN for the others). ``speed_vs_error.png``: time against error,
-log-log, one panel per case.
+The errors are those of the bounds a method's solver computed: a minimum of a normal force that
+the engine proves without its own solve (some verified network has ``fn <= error``: at
+``error=1.0`` most of them, with an interval as wide as 1 <f>) is the error's, not the solver's,
+and is left out (``mins_proven`` counts them). The loose solvers are measured at ``error=1.0``
+because the error decides escalation: a tight one would send their answers on to the crossover.
+
+Columns of ``speed_vs_error.csv``: case, method, tolerance (the first path's solver tolerance; NaN
+for simplex), facets (pyramids, else 0), seconds, n_lps (every solver call,
+``BoundsResult.total_solves``), max_eta_error (max |eta - eta_ref| over components whose two
+ends were solved; normal: midrange, tangential: the reference's mean normal midrange),
+max_bound_error_over_f (max |bound - bound_ref| / <f> over the solved bounds, <f> =
+``BoundsResult.mean_force`` of the reference), certified_bound (the largest certified width of
+those bounds, / <f>: a proven bound of their error; NaN for pyramids, whose certificate is of the
+pyramid LP, not of the cone), error (the requested certified error, <f>), escalated (solves on the
+paths after the first), mins_proven. ``speed_vs_error.png``: time against error, log-log, one
+panel per case.
 
 Usage::
 
-    python studies/speed_vs_error.py --out OUT            # default sizes (about 10 minutes, one core)
+    python studies/speed_vs_error.py --out OUT            # default sizes (several minutes, one core)
     python studies/speed_vs_error.py --quick --out OUT    # a small version, well under a minute
 """
 
@@ -30,7 +46,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -39,81 +54,121 @@ import numpy as np
 import pandas as pd
 
 COLUMNS = ["case", "method", "tolerance", "facets", "seconds", "n_lps", "max_eta_error", "max_bound_error_over_f",
-           "certified_bound"]
+           "certified_bound", "error", "escalated", "mins_proven"]
 CLARABEL_TOLS = (1e-4, 1e-6, 1e-8)
 OSQP_TOLS = (1e-3, 1e-4, 1e-5)
 FACETS = (4, 8, 16, 32)
 MU = 0.5
+#: the error of the loose-solver rows: wider than any of their intervals, so no answer is escalated
+ALONE_ERROR = 1.0
+#: the fast mode's certified error (<f>)
+FAST_ERROR = 1e-3
+#: the error of the 3D reference (Clarabel at 1e-10 on the cone)
+REFERENCE_ERROR = 1e-8
+#: midranges at most this fraction of the reference's mean normal midrange give no eta
+ETA_FLOOR = 1e-9
 
 
-def _errors(table: pd.DataFrame, ref: pd.DataFrame, scale: float) -> tuple[float, float]:
-    R = ref.loc[table.index]
-    bound = max(float(np.nanmax(np.abs(table["min"] - R["min"]))), float(np.nanmax(np.abs(table["max"] - R["max"]))))
-    eta = np.abs(table["eta"] - R["eta"])
-    return (float(np.nanmax(eta)) if eta.notna().any() else float("nan")), bound / scale
+def _solved(table: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """Which mins and which maxes of ``table`` a solver computed (not proven by a network at ~0, not rattlers)."""
+    live = (table["status"] != "rattler").to_numpy()
+    return live & (table["path_min"] != "proven").to_numpy(), live
 
 
-def _row(case, method, tol, facets, seconds, n_lps, eta_err, bound_err, certified=float("nan")) -> dict[str, Any]:
-    return dict(case=case, method=method, tolerance=tol, facets=facets, seconds=seconds, n_lps=n_lps,
-                max_eta_error=eta_err, max_bound_error_over_f=bound_err, certified_bound=certified)
+def _eta(table: pd.DataFrame, scale: float) -> np.ndarray:
+    """eta from ``min`` and ``max``: normal components by their midrange, tangential ones by ``scale``."""
+    lo, hi = table["min"].to_numpy(float), table["max"].to_numpy(float)
+    normal = table.index.get_level_values("component") == "n"
+    denom = np.where(normal, 0.5 * (lo + hi), scale)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(np.abs(denom) > ETA_FLOOR * scale, (hi - lo) / np.abs(denom), np.nan)
 
 
-def run_case(case: str, model, ids: np.ndarray, reference: str, log) -> list[dict[str, Any]]:
+def measure(res, ref, f: float, *, certified: bool = True) -> dict[str, float]:
+    """Errors of ``res`` against ``ref`` over the bounds ``res``'s solver computed, and their certified width, / ``f``."""
+    table, R = res.table, ref.table.loc[res.table.index]
+    mins, maxes = _solved(table)
+    normal = (R.index.get_level_values("component") == "n") & (R["status"] != "rattler").to_numpy()
+    scale = float(np.mean(0.5 * (R["min"] + R["max"]).to_numpy(float)[normal]))
+    err_min = np.abs(table["min"] - R["min"]).to_numpy(float)[mins]
+    err_max = np.abs(table["max"] - R["max"]).to_numpy(float)[maxes]
+    bound = float(np.nanmax(np.concatenate([err_min, err_max]), initial=0.0))
+    eta = np.abs(_eta(table, scale) - _eta(R, scale))[mins]
+    width_min = (table["min"] - table["min_lower"]).to_numpy(float)[mins]
+    width_max = (table["max_upper"] - table["max"]).to_numpy(float)[maxes]
+    width = np.concatenate([width_min, width_max])
+    width = float(np.max(np.where(np.isnan(width), np.inf, width), initial=0.0))
+    return dict(max_eta_error=float(np.nanmax(eta)) if np.isfinite(eta).any() else float("nan"),
+                max_bound_error_over_f=bound / f, certified_bound=width / f if certified else float("nan"))
+
+
+def _row(case: str, method: str, tol: float, facets: int, res, errors: dict[str, float]) -> dict[str, Any]:
+    first = res.paths[0]
+    escalated = sum(v for k, v in res.n_solves.items() if k not in (first, "aggregate"))
+    return dict(case=case, method=method, tolerance=tol, facets=facets, seconds=res.seconds, n_lps=res.total_solves,
+                **errors, error=res.error, escalated=int(escalated), mins_proven=res.mins_proven)
+
+
+def _first_tolerance(res, model) -> float:
+    """The solver tolerance the first path of ``res`` ran at, with the engine's defaults."""
+    from fneopt.sweep.paths import ADMM_TOLERANCE, ipm_tolerance
+
+    if res.paths[0] == "admm":
+        return ADMM_TOLERANCE
+    if res.paths[0] == "ipm":
+        return ipm_tolerance(res.error * res.mean_force / model.force_scale)
+    return float("nan")
+
+
+def run_case(case: str, model, ids: np.ndarray, reference: str, log) -> tuple[list[dict[str, Any]], Any]:
     """All methods of one case (2D cases: HiGHS reference; 3D: Clarabel 1e-10 on the cone)."""
-    from fneopt.bounds import contact_bounds
-    from fneopt.fast_bounds import fast_contact_bounds
-    from fneopt.solve import SolverOptions, VerifyTolerance
+    from fneopt.solve import SolverOptions
+    from fneopt.sweep import bounds
 
-    F = model.force_scale
     rows: list[dict[str, Any]] = []
-    t = time.perf_counter()
     if reference == "highs":
-        ref = contact_bounds(model, solver="highs", contacts=ids)
+        ref = bounds(model, exact=True, backend="highs", contacts=ids, workers=1)
     else:
-        ref = contact_bounds(model, solver="clarabel", options=SolverOptions(tolerance=1e-10), contacts=ids)
-    ref_seconds = time.perf_counter() - t
-    log(f"{case}: reference {reference} {ref_seconds:.1f} s, {ref.lps_solved} LPs")
-    if reference == "highs":
-        rows.append(_row(case, "highs", float("nan"), 0, ref_seconds, ref.lps_solved, 0.0, 0.0))
-    else:
-        rows.append(_row(case, "clarabel", 1e-10, 0, ref_seconds, ref.lps_solved, 0.0, 0.0))
-    for tol in CLARABEL_TOLS:
-        t = time.perf_counter()
-        loose = VerifyTolerance(max(1e-6, 10 * tol), max(1e-6, 10 * tol))  # a loose solve has loose residuals
-        res = contact_bounds(model, solver="clarabel", options=SolverOptions(tolerance=tol), tolerance=loose,
-                             contacts=ids)
-        sec = time.perf_counter() - t
-        rows.append(_row(case, "clarabel", tol, 0, sec, res.lps_solved, *_errors(res.table, ref.table, F)))
-        log(f"{case}: clarabel {tol:g} {sec:.1f} s")
-    fast = [("fast-clarabel", "clarabel", 1e-4)]
+        ref = bounds(model, error=REFERENCE_ERROR, backend="clarabel", options=SolverOptions(tolerance=1e-10),
+                     contacts=ids, workers=1)
+    f = ref.mean_force
+    log(f"{case}: reference {reference} {ref.seconds:.1f} s, {ref.total_solves} solves, status {ref.status}, "
+        f"certified width {ref.worst_width / f:.1e} <f>")
+    zero = dict(max_eta_error=0.0, max_bound_error_over_f=0.0, certified_bound=measure(ref, ref, f)["certified_bound"])
+    rows.append(_row(case, reference, float("nan") if reference == "highs" else 1e-10, 0, ref, zero))
+    alone = [("clarabel", tol) for tol in CLARABEL_TOLS]
     if not model.has_cones:
-        fast = [("fast-osqp", "osqp", tol) for tol in OSQP_TOLS] + fast
-    for name, solver, tol in fast:
-        t = time.perf_counter()
-        res = fast_contact_bounds(model, solver=solver, options=SolverOptions(tolerance=tol), contacts=ids)
-        sec = time.perf_counter() - t
-        eta_err, bound_err = _errors(res.table, ref.table, F)
-        rows.append(_row(case, name, tol, 0, sec, res.n_solves, eta_err, bound_err, res.error_bound_over_f))
-        log(f"{case}: {name} {tol:g} {sec:.1f} s, error {bound_err:.2e} <= certified {res.error_bound_over_f:.2e}")
+        alone += [("osqp", tol) for tol in OSQP_TOLS]
+    for backend, tol in alone:
+        res = bounds(model, error=ALONE_ERROR, backend=backend, options=SolverOptions(tolerance=tol), contacts=ids,
+                     workers=1)
+        rows.append(_row(case, backend, tol, 0, res, measure(res, ref, f)))
+        r = rows[-1]
+        log(f"{case}: {backend} {tol:g} {res.seconds:.1f} s, error {r['max_bound_error_over_f']:.2e} <= certified "
+            f"{r['certified_bound']:.2e}, {r['escalated']} escalated")
+    backend = "clarabel" if model.has_cones else "osqp"
+    res = bounds(model, error=FAST_ERROR, backend=backend, contacts=ids, workers=1)
+    rows.append(_row(case, "fast", _first_tolerance(res, model), 0, res, measure(res, ref, f)))
+    r = rows[-1]
+    log(f"{case}: fast ({backend}, error {FAST_ERROR:g}) {res.seconds:.1f} s, error {r['max_bound_error_over_f']:.2e} "
+        f"<= certified {r['certified_bound']:.2e}, {r['escalated']} escalated")
     return rows, ref
 
 
-def run_pyramids(case: str, net, ids: np.ndarray, ref, scale: float, log) -> list[dict[str, Any]]:
+def run_pyramids(case: str, net, ids: np.ndarray, ref, log) -> list[dict[str, Any]]:
     """Inscribed k-facet pyramids (LPs, solved by Clarabel at 1e-10), against the exact-cone reference."""
-    from fneopt.bounds import contact_bounds
     from fneopt.model import ConeApproximation, build_model
     from fneopt.solve import SolverOptions
+    from fneopt.sweep import bounds
 
     rows = []
     for k in FACETS:
         model = build_model(net, mu=MU, cone=ConeApproximation("inscribed", k))
-        t = time.perf_counter()
         # an interior point at 1e-10: the warm dual simplex took 200 s for k = 4 on 150 spheres here
-        res = contact_bounds(model, solver="clarabel", options=SolverOptions(tolerance=1e-10), contacts=ids)
-        sec = time.perf_counter() - t
-        rows.append(_row(case, "pyramid-clarabel", float("nan"), k, sec, res.lps_solved,
-                         *_errors(res.table, ref.table, scale)))
-        log(f"{case}: pyramid k = {k} {sec:.1f} s")
+        res = bounds(model, backend="clarabel", options=SolverOptions(tolerance=1e-10), contacts=ids, workers=1)
+        rows.append(_row(case, "pyramid-clarabel", float("nan"), k, res,
+                         measure(res, ref, ref.mean_force, certified=False)))
+        log(f"{case}: pyramid k = {k} {res.seconds:.1f} s")
     return rows
 
 
@@ -194,7 +249,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ids3 = subset(cone, args.contacts3d, args.seed)
     case_rows, ref3 = run_case("3d-frictional", cone, ids3, "clarabel", log)
     rows += case_rows
-    rows += run_pyramids("3d-frictional", net3, ids3, ref3, cone.force_scale, log)
+    rows += run_pyramids("3d-frictional", net3, ids3, ref3, log)
     df = save()
     plot(df, args.out / "speed_vs_error.png")
     with pd.option_context("display.width", 200, "display.max_columns", 20):

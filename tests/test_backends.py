@@ -98,8 +98,8 @@ def test_unknown_backend_name():
 
 # ------------------------------------------------------------------ dual certificates of every solve
 def test_simplex_optima_are_proven_by_their_own_duals():
-    from fneopt.bounds import contact_bounds
     from fneopt.scenes.jammed import jammed
+    from fneopt.sweep import bounds
 
     model = build_model(jammed(40, 2, pressure=1e-2, seed=2))
     session = get_backend("highs", model).open(model)
@@ -108,8 +108,10 @@ def test_simplex_optima_are_proven_by_their_own_duals():
             c = np.zeros(model.n_vars)
             c[k] = sense
             assert 0.0 <= minimize(session, c).gap <= 1e-9
-    result = contact_bounds(model, solver="highs")
-    assert 0.0 <= result.duality_gap <= 1e-8 * model.force_scale
+    result = bounds(model, exact=True, backend="highs")
+    # every bound's interval (repaired vertex to its weak-duality certificate) closes to ~1e-8 <f>
+    # (1.1e-8 measured on one run, the repair's shift included: two threads meet the vertices in any order)
+    assert result.status == "exact" and 0.0 <= result.worst_width <= 5e-8 * result.mean_force
 
 
 def test_interior_point_gap_brackets_the_exact_optimum():

@@ -12,11 +12,12 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from fneopt.certificates import Certifier, interior_point, repair, upper_bound, variable_box
 from fneopt.model import ConeApproximation, build_model
 from fneopt.scenes import triangular
 from fneopt.scenes.groove import groove, groove_bounds
 from fneopt.scenes.jammed import jammed
+from fneopt.solve.duality import dual_infeasibility, upper_bound, variable_box
+from fneopt.sweep.repair import Certifier, interior_point, repair
 
 #: an exact primal/dual pair must give an interval this tight (scaled units, i.e. relative to <f>)
 CERT_TOL = 1e-9
@@ -126,11 +127,16 @@ def test_groove_closed_form(opening, mu, rng):
             ub = upper_bound(model, c, y, z, box)
             lb = float(c @ repair(model, x, interior).x)
             assert lb <= ref + 1e-12 and ub >= ref - 1e-12 and ub - lb < CERT_TOL
-            # noisy multipliers: no box, so the bound may be infinite, but never below the value
-            ubn = upper_bound(model, c, y + 1e-3 * rng.standard_normal(y.shape),
-                              None if z is None else z + 1e-3 * rng.standard_normal(z.shape), box)
+            # noisy multipliers: no box, so a wrong-sign reduced cost cannot be paid for: the bound is finite
+            # exactly when no contact has one (then it must hold), infinite otherwise (a finite one would be a guess)
+            yn = y + 1e-3 * rng.standard_normal(y.shape)
+            zn = None if z is None else z + 1e-3 * rng.standard_normal(z.shape)
+            ubn = upper_bound(model, c, yn, zn, box)
             lbn = float(c @ repair(model, x + 1e-3 * rng.standard_normal(x.shape), interior).x)
-            assert lbn <= ref + 1e-12 and ubn >= ref - 1e-12
+            wrong_sign = min(dual_infeasibility(model, c, yn), dual_infeasibility(model, c, yn, zn))
+            assert lbn <= ref + 1e-12
+            assert np.isfinite(ubn) == (wrong_sign <= 1e-12)
+            assert not np.isfinite(ubn) or ubn >= ref - 1e-12
 
 
 def test_cone_and_pyramid_models(rng):

@@ -40,8 +40,8 @@ def test_bounds_csv_columns_and_values(tri, tmp_path, capsys):
     assert summary["status"] == "certified" and summary["max_residual"] < 1e-9
     assert summary["worst_width_over_f"] <= summary["error"] == 1e-6
     df = pd.read_csv(out)
-    assert list(df.columns) == ["contact", "i", "j", "component", "min", "max", "eta", "min_lower", "max_upper",
-                                "width", "path_min", "path_max"]
+    assert list(df.columns) == ["contact", "component", "i", "j", "min", "max", "eta", "min_lower", "max_upper",
+                                "width", "eta_lower", "eta_upper", "status", "path_min", "path_max"]
     assert len(df) == 108
     assert np.allclose(df["max"], 6.0, atol=1e-6) and np.allclose(df["min"], 0.0, atol=1e-6)
     assert np.all(df["max_upper"] >= 6.0 - 1e-12) and np.all(df["min_lower"] <= 1e-12)
@@ -95,7 +95,7 @@ def test_infeasible_stress_exit_code(tri, capsys):
     (["bounds", "{net}", "--error", "-1"], "argument --error: takes a finite number > 0"),
     (["bounds", "{net}", "--sample", "5"], "--sample needs --seed"),
     (["bounds", "{net}", "--eta-error", "0.1"], "--eta-error needs --sample"),
-    (["bounds", "{net}", "--normalisation", "banana"], "--normalisation must be"),
+    (["bounds", "{net}", "--normalisation", "banana"], "argument --normalisation: takes auto"),
     (["bounds", "{net}", "--workers", "0"], "argument --workers/--threads: takes a whole number >= 1"),
     (["info", "{bad}"], "grains.radius"),
 ])
@@ -113,18 +113,23 @@ def test_errors_are_one_line_without_traceback(tri, tmp_path, args, text):
 
 
 def test_solver_failure_is_a_typed_error_and_exit_4(tri, capsys):
-    from fneopt.bounds import contact_bounds
     from fneopt.errors import SolverError
-    from fneopt.io import load_network
-    from fneopt.model import build_model
-    from fneopt.solve import SolverOptions
 
+    # a cone model has no simplex to fall back on: one interior-point iteration fails on both paths
+    from fneopt.io import load_network, save_network
+    from fneopt.model import build_model
+    from fneopt.scenes.jammed import jammed
+    from fneopt.solve import SolverOptions
+    from fneopt.sweep import bounds
+
+    cone = tri.parent / "cone.json"
+    save_network(jammed(12, 3, pressure=1e-2, seed=1), cone)
     with pytest.raises(SolverError, match="iteration_limit"):
-        contact_bounds(build_model(load_network(tri)), solver="clarabel", options=SolverOptions(max_iter=1))
+        bounds(build_model(load_network(cone), mu=0.5), options=SolverOptions(max_iter=1))
     capsys.readouterr()
-    assert main(["bounds", str(tri), "--solver", "clarabel", "--max-iter", "1"]) == 4
+    assert main(["bounds", str(cone), "--mu", "0.5", "--max-iter", "1"]) == 4
     err = capsys.readouterr().err
-    assert err.startswith("fneopt: error: solver clarabel failed") and len(err.strip().splitlines()) == 1
+    assert err.startswith("fneopt: error: solver ipm/ipm-tight failed") and len(err.strip().splitlines()) == 1
 
 
 def test_stress_measured_and_balanced_from_recorded_forces(tmp_path, capsys):
@@ -148,10 +153,11 @@ def test_bounds_fast_mode_reports_intervals_that_hold_the_exact_bounds(tmp_path,
     capsys.readouterr()
     assert main(["bounds", str(net), "--fast", "clarabel", "--tolerance", "1e-6", "--out", str(fast), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["status"] == "certified" and summary["error_bound_over_f"] > 0
+    assert summary["status"] == "certified" and summary["error"] == 1e-3 and summary["worst_width_over_f"] > 0
+    assert summary["paths"] == ["ipm", "exact", "ipm-tight"] and summary["n_solves_by_path"]["ipm"] > 0
     e = pd.read_csv(exact).set_index(["contact", "component"])
     f = pd.read_csv(fast).set_index(["contact", "component"]).loc[e.index]
     slack = 1e-9 * float(e["max"].mean())
-    assert (f["max_lower"] <= e["max"] + slack).all() and (e["max"] <= f["max_upper"] + slack).all()
-    assert (f["min_lower"] <= e["min"] + slack).all() and (e["min"] <= f["min_upper"] + slack).all()
-    assert float((f["max"] - e["max"]).abs().max()) <= summary["error_bound"] + slack
+    assert (f["max"] <= e["max"] + slack).all() and (e["max"] <= f["max_upper"] + slack).all()
+    assert (f["min_lower"] <= e["min"] + slack).all() and (e["min"] <= f["min"] + slack).all()
+    assert float((f["max"] - e["max"]).abs().max()) <= summary["worst_width"] + slack

@@ -444,20 +444,20 @@ def _inside_bounds(net: Network, mu: float, balanced: bool = False) -> tuple[flo
     The model imposes the measured stress of the recorded forces, or (``balanced``) that of the
     nearest exactly balanced network, which frictionless (isostatic) packings need.
     """
-    from fneopt.bounds import contact_bounds
     from fneopt.check import balanced_stress
+    from fneopt.sweep import bounds
 
     model_mu = mu if mu > 0 else None
     stress = balanced_stress(net, mu=model_mu) if balanced else measured_stress(net)
     model = build_model(net, mu=model_mu, stress=stress)
-    res = contact_bounds(model, threads=1)
-    assert res.table["status"].isin(["optimal", "rattler"]).all()
+    res = bounds(model, workers=1)
+    assert res.status == "certified" and res.table["status"].isin(["certified", "rattler"]).all()
     fn, ft = recorded_components(net)
     mean = float(fn[np.isin(net.contact_id, model.network.contact_id)].mean())
     worst = -np.inf
     for k, comp in enumerate(model.component_names):
         tab = res.for_component(comp)
-        live = tab[tab["status"] == "optimal"]
+        live = tab[tab["status"] == "certified"]
         vals = (fn if comp == "n" else ft[:, k - 1])[live.index.to_numpy()]
         worst = max(worst, float(np.max(live["min"].to_numpy() - vals)) / mean,
                     float(np.max(vals - live["max"].to_numpy())) / mean)
@@ -524,20 +524,20 @@ def test_isostatic_frictionless_packing_needs_the_balanced_stress(tmp_path, caps
     """A frictionless DEM packing is isostatic: its stress is fixed by the geometry, so the measured
     stress (rounded by the rest criterion) fits no balanced network, while the stress of the nearest
     exactly balanced one gives a single point, within the correction of the DEM's forces."""
-    from fneopt.bounds import contact_bounds
     from fneopt.check import balanced_forces, balanced_stress
     from fneopt.errors import InfeasibleError
     from fneopt.scenes.lammps_packing import lammps_packing
+    from fneopt.sweep import bounds
 
     net = lammps_packing(48, 2, mu=0.0, pressure=0.1, seed=1, phi0=0.80, erate=1e-3)
     model = build_model(net, stress=measured_stress(net))
     assert model.A_eq.shape[0] > model.n_vars  # more balance + stress rows than forces
     with pytest.raises(InfeasibleError):
-        contact_bounds(model)
+        bounds(model)
     assert check_forces(net).ensemble.startswith("empty")
     forces, correction = balanced_forces(net)
     assert correction < 1e-3
-    res = contact_bounds(build_model(net, stress=balanced_stress(net)))
+    res = bounds(build_model(net, stress=balanced_stress(net)))
     assert res.eta_mean < 1e-6
     check = check_forces(net, stress=balanced_stress(net))
     assert check.ensemble_distance < ENSEMBLE_DISTANCE

@@ -6,28 +6,28 @@ import numpy as np
 import pytest
 from conftest import EXACT_TOL
 
-from fneopt.bounds import contact_bounds
 from fneopt.errors import InfeasibleError
 from fneopt.model import build_model
 from fneopt.scenes import groove, groove_bounds, simple_cubic, square, triangular
 from fneopt.space import force_space
+from fneopt.sweep import bounds
 
 
 @pytest.mark.parametrize("L", [4, 7, 10])
 def test_triangular_lattice_bounds_are_0_and_L(L):
     model = build_model(triangular(L))
-    result = contact_bounds(model, solver="highs")
+    result = bounds(model, exact=True, backend="highs")
     t = result.table
     assert len(t) == 3 * L * L
     assert np.max(np.abs(t["min"])) <= EXACT_TOL
     assert np.max(np.abs(t["max"] - L)) <= EXACT_TOL
     assert result.eta_mean == pytest.approx(2.0, abs=1e-7)
-    assert result.residuals.max < 1e-9
+    assert result.residuals.max < 1e-9 and result.status == "exact"
 
 
 def test_triangular_lattice_bounds_with_clarabel():
     L = 6
-    t = contact_bounds(build_model(triangular(L)), solver="clarabel").table
+    t = bounds(build_model(triangular(L)), backend="clarabel").table
     assert np.max(np.abs(t["min"])) <= EXACT_TOL
     assert np.max(np.abs(t["max"] - L)) <= EXACT_TOL
 
@@ -46,7 +46,7 @@ def test_square_lattice_lines_carry_the_load():
     L = 5
     model = build_model(square(L))
     assert force_space(model).n_w == 2 * L - 2
-    t = contact_bounds(model).table
+    t = bounds(model).table
     assert np.max(np.abs(t["min"])) <= EXACT_TOL
     assert np.max(np.abs(t["max"] - L)) <= EXACT_TOL
 
@@ -60,16 +60,16 @@ def test_simple_cubic_force_space():
 def test_frictionless_lattice_cannot_carry_tau_above_1(tau):
     model = build_model(triangular(6), stress=[1.0, 1.0, tau])
     with pytest.raises(InfeasibleError):
-        contact_bounds(model)
+        bounds(model)
 
 
 @pytest.mark.parametrize("opening", [40.0, 60.0, 90.0, 120.0, 150.0])
 @pytest.mark.parametrize("mu", [0.0, 0.1, 0.3, 0.6])
-@pytest.mark.parametrize("solver", ["highs", "clarabel"])
-def test_groove_matches_closed_form(opening, mu, solver):
+@pytest.mark.parametrize("exact", [True, False])
+def test_groove_matches_closed_form(opening, mu, exact):
     weight = 2.5
     exact = groove_bounds(opening, weight, mu)
-    result = contact_bounds(build_model(groove(opening, weight), mu=mu), solver=solver)
+    result = bounds(build_model(groove(opening, weight), mu=mu), exact=exact, backend="highs" if exact else None)
     t = result.table
     keys = {(0, "n"): "fn_left", (1, "n"): "fn_right", (0, "t"): "ft_left", (1, "t"): "ft_right"}
     for (contact, comp), name in keys.items():
@@ -97,7 +97,7 @@ def test_groove_closed_form_independent_derivation():
 
 def test_groove_self_locking_wedge_is_unbounded():
     # mu >= tan(alpha): the ball can be wedged arbitrarily hard
-    result = contact_bounds(build_model(groove(60.0), mu=0.8), solver="highs")
+    result = bounds(build_model(groove(60.0), mu=0.8), exact=True, backend="highs")
     t = result.table
     assert np.isinf(t.loc[(0, "n"), "max"]) and t.loc[(0, "n"), "status"] == "unbounded"
-    assert np.isnan(t.loc[(0, "n"), "eta"])
+    assert np.isnan(t.loc[(0, "n"), "eta"]) and result.status == "unbounded"

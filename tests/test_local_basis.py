@@ -111,8 +111,7 @@ def test_local_and_dense_walks_agree_on_a_300_disk_packing(mu):
 
 
 def test_local_draws_balance_and_lie_inside_certified_bounds():
-    from fneopt.sweep.engine import certified_bounds
-    from fneopt.sweep.selection import Selection
+    from fneopt.sweep import bounds as certified
 
     model = build_model(jammed(300, 2, pressure=1e-2, seed=3), mu=0.5)
     res = _quiet(model, 2000, seed=4, method="local")
@@ -120,7 +119,9 @@ def test_local_draws_balance_and_lie_inside_certified_bounds():
     assert max(viol.values()) <= SAMPLE_TOL
     fn, ft = res.fn(), res.ft()
     ids = np.random.default_rng(5).choice(model.network.contact_id, 50, replace=False)
-    bounds = certified_bounds(model, selection=Selection(contacts=tuple(int(c) for c in ids))).table
+    result = certified(model, contacts=ids)
+    assert result.status == "certified"
+    bounds = result.table
     slack = 1e-6 * float(np.mean(fn[:, model.network.contact_id]))
     for cid in ids:
         lo, hi = bounds.loc[(int(cid), "n"), ["min", "max"]]

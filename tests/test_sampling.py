@@ -126,7 +126,8 @@ def test_seed_reproducibility_and_generator():
 
 
 def test_uneven_chain_lengths_sum_to_n():
-    res = sample(simplex(3), 10, seed=1, chains=3)
+    with pytest.warns(MixingWarning, match="too few draws"):
+        res = sample(simplex(3), 10, seed=1, chains=3)
     assert res.x.shape[0] == 10 and np.bincount(res.chain).tolist() == [4, 3, 3]
 
 

@@ -38,11 +38,21 @@ def test_every_method_present(quick):
         sub = df[df["case"] == case]
         assert (sub["method"] == "highs").sum() == 1
         assert sorted(sub.loc[sub["method"] == "clarabel", "tolerance"]) == sorted(mod.CLARABEL_TOLS)
-        assert sorted(sub.loc[sub["method"] == "fast-osqp", "tolerance"]) == sorted(mod.OSQP_TOLS)
-        assert (sub["method"] == "fast-clarabel").sum() == 1
+        assert sorted(sub.loc[sub["method"] == "osqp", "tolerance"]) == sorted(mod.OSQP_TOLS)
+        assert (sub["method"] == "fast").sum() == 1
     sub = df[df["case"] == "3d-frictional"]
     assert sorted(sub.loc[sub["method"] == "pyramid-clarabel", "facets"]) == list(mod.FACETS)
     assert 1e-10 in set(sub.loc[sub["method"] == "clarabel", "tolerance"])
+    assert (sub["method"] == "fast").sum() == 1
+    assert not (sub["method"] == "osqp").any()  # OSQP takes no cones
+
+
+def test_every_lp_counted(quick):
+    _, _, df = quick
+    assert np.all(df["n_lps"] > 0)
+    # the loose solvers are measured alone: at error 1.0 no answer goes on to a tighter path
+    alone = df[df["method"].isin(["clarabel", "osqp"]) & (df["error"] == 1.0)]
+    assert len(alone) > 0 and np.all(alone["escalated"] == 0)
 
 
 def test_errors_fall_with_tolerance_and_facets(quick):
@@ -58,7 +68,10 @@ def test_errors_fall_with_tolerance_and_facets(quick):
 
 
 def test_certified_bounds_hold(quick):
-    _, _, df = quick
-    fast = df[df["method"].str.startswith("fast-")]
-    assert len(fast) > 0
-    assert np.all(fast["certified_bound"] >= fast["max_bound_error_over_f"] - 1e-8)
+    mod, _, df = quick
+    certified = df[df["method"] != "pyramid-clarabel"]
+    assert len(certified) > 0 and np.all(np.isfinite(certified["certified_bound"]))
+    # every measured error lies within its certified width (the 3D reference is itself certified to 1e-8 <f>)
+    assert np.all(certified["certified_bound"] >= certified["max_bound_error_over_f"] - 1e-8)
+    fast = df[df["method"] == "fast"]
+    assert np.all(fast["certified_bound"] <= mod.FAST_ERROR * (1 + 1e-9))

@@ -1,18 +1,17 @@
-"""The certified bounds sweep (fneopt.sweep): exact references, certified widths, selection, resume."""
+"""The bounds engine (fneopt.bounds): exact references, certified widths, statuses, selection, resume."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from fneopt.bounds import contact_bounds
 from fneopt.errors import ModelError
 from fneopt.model import build_model
 from fneopt.scenes import groove, triangular
 from fneopt.scenes.jammed import jammed
-from fneopt.sweep import Selection, certified_bounds
+from fneopt.sweep import bounds
 from fneopt.sweep.checkpoint import CheckpointError
-from fneopt.sweep.solvers import ipm_tolerance
+from fneopt.sweep.paths import ipm_tolerance
 
 #: the sweep's default certified error, <f>
 ERROR = 1e-6
@@ -44,7 +43,7 @@ def _check_against(result, reference, f_mean):
 
 def test_triangular_lattice_min_zero_max_L():
     L = 6
-    result = certified_bounds(build_model(triangular(L)), workers=2)
+    result = bounds(build_model(triangular(L)), workers=2)
     n = result.for_component("n")
     assert result.status == "certified"
     assert np.all(np.abs(n["min"]) <= ERROR * result.mean_force)
@@ -53,23 +52,23 @@ def test_triangular_lattice_min_zero_max_L():
 
 
 def test_frictionless_jammed_matches_vertex_bounds(jam_model):
-    exact = contact_bounds(jam_model, solver="highs")
-    result = certified_bounds(jam_model, workers=2)
+    exact = bounds(jam_model, exact=True, backend="highs")
+    result = bounds(jam_model, workers=2)
     _check_against(result, exact, result.mean_force)
     assert result.mins_proven > 0
     assert result.eta_mean == pytest.approx(exact.eta_mean, abs=1e-5)
 
 
 def test_frictional_jammed_matches_vertex_bounds(jam_friction_model):
-    exact = contact_bounds(jam_friction_model, solver="highs")
-    result = certified_bounds(jam_friction_model, workers=2)
+    exact = bounds(jam_friction_model, exact=True, backend="highs")
+    result = bounds(jam_friction_model, workers=2)
     _check_against(result, exact, result.mean_force)
     assert set(result.table.index.get_level_values("component")) == {"n", "t"}
 
 
 def test_exact_mode_is_vertex_exact(jam_model):
-    exact = contact_bounds(jam_model, solver="highs")
-    result = certified_bounds(jam_model, error=None, workers=1)
+    exact = bounds(jam_model, exact=True, backend="highs")
+    result = bounds(jam_model, exact=True, workers=1)
     assert result.status == "exact" and result.n_solves["exact"] > 0 and result.n_solves["ipm"] == 0
     a, b = result.table, exact.table.loc[result.table.index]
     assert np.max(np.abs(a["max"] - b["max"])) <= 1e-7 * result.mean_force
@@ -80,29 +79,33 @@ def test_groove_closed_form_open_boundaries():
     # the values are still those of the closed form and the status says whether they are certified
     from fneopt.scenes.groove import groove_bounds
 
-    result = certified_bounds(build_model(groove(90.0, 2.0), mu=0.3), workers=1)
+    result = bounds(build_model(groove(90.0, 2.0), mu=0.3), workers=1)
     ref = groove_bounds(90.0, 2.0, 0.3)
     t = result.table
     assert t.loc[(0, "n"), "min"] == pytest.approx(ref["fn_left"][0], rel=1e-6)
     assert t.loc[(0, "n"), "max"] == pytest.approx(ref["fn_left"][1], rel=1e-6)
     assert t.loc[(0, "t"), "max"] == pytest.approx(ref["ft_left"][1], rel=1e-6)
-    assert result.status in ("certified", "uncertified")
+    # no finite box: certified only where the multipliers are dual feasible to rounding (finite widths)
+    assert "open boundaries" in result.box
+    widths_ok = bool((t["width"] <= result.error * result.mean_force).all())
+    assert (result.status == "certified") == widths_ok
+    assert (t.loc[~(t["width"] <= result.error * result.mean_force), "status"] == "uncertified").all()
 
 
 def test_selection_contacts_components_and_rattlers():
     lattice = triangular(4)
     model = build_model(lattice)
-    result = certified_bounds(model, selection=Selection(contacts=(0, 5, 7)), workers=1)
+    result = bounds(model, contacts=(0, 5, 7), workers=1)
     assert sorted(set(result.table.index.get_level_values("contact"))) == [0, 5, 7]
     with pytest.raises(ModelError, match="unknown contact ids"):
-        certified_bounds(model, selection=Selection(contacts=(0, 999)))
+        bounds(model, contacts=(0, 999))
     with pytest.raises(ModelError, match="unknown components"):
-        certified_bounds(model, selection=Selection(components=("t",)))
+        bounds(model, components=("t",))
 
 
 def test_selection_region_in_cell_coordinates(jam_friction_model):
     region = ((0.0, 0.5), (0.0, 1.0))
-    result = certified_bounds(jam_friction_model, selection=Selection(region=region, components=("n",)), workers=1)
+    result = bounds(jam_friction_model, region=region, components=("n",), workers=1)
     net = jam_friction_model.network
     point = net.position[net.i] + 0.5 * net.branch
     frac = np.linalg.solve(np.asarray(net.box).T, point.T).T
@@ -114,25 +117,25 @@ def test_selection_region_in_cell_coordinates(jam_friction_model):
 
 def test_bad_arguments(jam_model):
     with pytest.raises(ModelError, match="error"):
-        certified_bounds(jam_model, error=-1.0)
+        bounds(jam_model, error=-1.0)
     with pytest.raises(ModelError, match="workers"):
-        certified_bounds(jam_model, workers=0)
+        bounds(jam_model, workers=0)
     with pytest.raises(ModelError, match="normalisation"):
-        certified_bounds(jam_model, normalisation="banana")
+        bounds(jam_model, normalisation="banana")
     with pytest.raises(ModelError, match="ForceModel"):
-        certified_bounds(jam_model.network)
+        bounds(jam_model.network)
 
 
 def test_checkpoint_resume_loads_every_chunk(jam_model, tmp_path):
-    first = certified_bounds(jam_model, workers=2, checkpoint=tmp_path / "ck")
+    first = bounds(jam_model, workers=2, checkpoint=tmp_path / "ck")
     assert first.chunks_written > 0 and first.chunks_loaded == 0
-    again = certified_bounds(jam_model, workers=1, checkpoint=tmp_path / "ck")
+    again = bounds(jam_model, workers=1, checkpoint=tmp_path / "ck")
     assert again.chunks_loaded == first.chunks_written and again.chunks_written == 0
     assert again.n_solves["ipm"] == first.n_solves["ipm"]
     cols = ["min", "max", "min_lower", "max_upper"]
     np.testing.assert_array_equal(again.table[cols].to_numpy(), first.table[cols].to_numpy())
     with pytest.raises(CheckpointError, match="another sweep"):
-        certified_bounds(jam_model, error=1e-4, checkpoint=tmp_path / "ck")
+        bounds(jam_model, error=1e-4, checkpoint=tmp_path / "ck")
 
 
 def test_ipm_tolerance_follows_the_error():
@@ -141,10 +144,10 @@ def test_ipm_tolerance_follows_the_error():
 
 
 def test_upper_bound_with_proven_maxima_is_valid_and_tighter(jam_model, rng):
-    from fneopt.certificates import Certifier
     from fneopt.solve import SolverOptions, get_backend
+    from fneopt.sweep.repair import Certifier
 
-    exact = contact_bounds(jam_model, solver="highs").for_component("n")
+    exact = bounds(jam_model, exact=True, backend="highs").for_component("n")
     fn_max = exact["max"].to_numpy() / jam_model.force_scale * (1 + 1e-12)
     cert = Certifier(jam_model, method="relative-interior")
     session = get_backend("clarabel").open(jam_model, SolverOptions(tolerance=1e-6))

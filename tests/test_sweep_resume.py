@@ -4,7 +4,8 @@
 chunks are on disk (one of them is then truncated, as a kill during a write would leave it). The
 rerun must load every whole chunk (their files untouched), recompute the truncated one, and give
 bounds identical to an uninterrupted run. (2) The sweep on a dask LocalCluster gives the threads'
-bounds. (3) Over 20 seeds, the 95% interval of a sampled <eta> covers the exact value 17-20 times.
+bounds. (3) Over 20 seeds, the 95% interval of a sampled <eta> covers the exact value 17-20 times, for a fixed
+sample and for the two-stage one.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from fneopt.cli import main
 from fneopt.io import load_network, save_network
 from fneopt.model import build_model
 from fneopt.scenes.jammed import jammed
-from fneopt.sweep import certified_bounds, sampled_eta
+from fneopt.sweep import bounds
+from fneopt.sweep.engine import _certifier
 
 #: coverage of the 95% interval over 20 seeds that the test accepts (binomial: P(< 17) ~ 1.6%)
 MIN_COVERED = 17
@@ -55,6 +57,7 @@ def test_sigkill_mid_sweep_then_resume(tmp_path: Path, capsys):
     data = (ck / truncated).read_bytes()
     (ck / truncated).write_bytes(data[: len(data) // 2])
     before.pop(truncated)
+    truncated_stamp = (ck / truncated).stat().st_mtime_ns
 
     assert main(["bounds", str(net), "--checkpoint", str(ck), "--workers", "2", "--out", str(tmp_path / "a.csv"),
                  "--json"]) == 0
@@ -62,7 +65,10 @@ def test_sigkill_mid_sweep_then_resume(tmp_path: Path, capsys):
     after = _chunks(ck)
     assert resumed["chunks_loaded"] >= len(before)
     assert all(after[name] == stamp for name, stamp in before.items()), "a finished chunk was rewritten"
-    assert truncated in after and after[truncated] != 0
+    # the truncated chunk was computed again and written whole
+    assert truncated in after and after[truncated] != truncated_stamp
+    with np.load(ck / truncated, allow_pickle=False) as chunk:
+        assert len(chunk["cols"]) > 0 and np.all(np.isfinite(chunk["upper"]))
 
     assert main(["bounds", str(net), "--workers", "2", "--out", str(tmp_path / "b.csv"), "--json"]) == 0
     capsys.readouterr()
@@ -74,32 +80,41 @@ def test_sigkill_mid_sweep_then_resume(tmp_path: Path, capsys):
 
 def test_dask_local_cluster_gives_the_threads_bounds():
     model = build_model(jammed(40, 2, pressure=1e-2, seed=6), mu=0.4)
-    threads = certified_bounds(model, workers=2)
-    dask = certified_bounds(model, workers=2, dask=True)
+    threads = bounds(model, workers=2)
+    dask = bounds(model, workers=2, dask=True)
     assert dask.scheduler == "dask-local" and dask.status == "certified"
     cols = ["min", "max", "min_lower", "max_upper"]
     np.testing.assert_allclose(dask.table[cols].to_numpy(), threads.table[cols].to_numpy(), rtol=0, atol=1e-12)
 
 
-def test_sampled_eta_interval_covers_the_exact_mean(tmp_path):
+@pytest.mark.parametrize("eta_error", [None, 0.1])
+def test_sampled_eta_interval_covers_the_exact_mean(tmp_path, eta_error):
     model = build_model(load_network(_frictional(tmp_path)), mu=0.3)
-    full = certified_bounds(model, workers=2)
+    cert = _certifier(model)
+    full = bounds(model, workers=2, certifier=cert)
     live = full.table[full.table["status"] != "rattler"]
     exact = float(live["eta"].groupby(level="contact").mean().mean())
     covered = 0
     for seed in range(20):
-        s = sampled_eta(model, 20, seed, workers=2)
-        lo, hi = s.interval("all")
+        s = bounds(model, sample=10, seed=seed, eta_error=eta_error, workers=2, certifier=cert)
+        lo, hi = s.sampled.interval("all")
         covered += int(lo <= exact <= hi)
-        assert s.sampled == 20 and s.bounds.status == "certified"
+        assert s.status == "certified" and s.sampled.pilot == 10
+        if eta_error is None:
+            assert s.sampled.sampled == 10 and s.sampled.method == "one-stage"
+        else:
+            assert s.sampled.sampled >= 10 and s.sampled.method == "two-stage (Stein)"
     assert covered >= MIN_COVERED, f"the 95% interval covered the exact <eta> {covered} times of 20"
 
 
-def test_eta_error_stops_when_the_interval_is_narrow(tmp_path):
+def test_two_stage_sample_reaches_about_the_target_and_solves_each_contact_once(tmp_path):
     model = build_model(load_network(_frictional(tmp_path)), mu=0.3)
-    s = sampled_eta(model, 10, 1, eta_error=0.05, workers=2)
-    assert s.half_width["all"] <= 0.05 * s.estimate["all"] or s.sampled == s.population
-    assert s.sampled % 10 == 0 or s.sampled == s.population
+    s = bounds(model, sample=10, seed=1, eta_error=0.005, workers=2)
+    est = s.sampled
+    assert est.sampled > est.pilot  # this target needs a second stage
+    assert est.half_width["all"] <= 0.005 * est.estimate["all"] * 1.5 or est.sampled == est.population
+    # every contact bounded once: 2 components, a max each, a tangential min, a normal min unless proven
+    assert s.n_solves["ipm"] <= 4 * est.sampled and len(s.table) == 2 * est.sampled
 
 
 def _frictional(tmp_path: Path) -> Path:

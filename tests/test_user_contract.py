@@ -236,7 +236,7 @@ def test_check_balanced_stress_uses_mu(tmp_path, capsys):
 
 # ---------------------------------------------------------------------------- the Python API
 def test_public_names_and_typed_errors():
-    for name in ("build_model", "contact_bounds", "chebyshev_center", "max_shear", "shear_scan", "sample",
+    for name in ("build_model", "bounds", "chebyshev_center", "max_shear", "shear_scan", "sample",
                  "load_network", "scenes", "force_space"):
         assert name in fneopt.__all__ and getattr(fneopt, name) is not None
     assert callable(fneopt.scenes.jammed)
@@ -244,7 +244,7 @@ def test_public_names_and_typed_errors():
 
     assert jammed is fneopt.scenes.jammed
     net = fneopt.scenes.triangular(3)
-    for call in (lambda: fneopt.contact_bounds(net), lambda: fneopt.chebyshev_center(net),
+    for call in (lambda: fneopt.bounds(net), lambda: fneopt.chebyshev_center(net),
                  lambda: fneopt.force_space(net), lambda: fneopt.sample(net, 10, seed=1)):
         with pytest.raises(fneopt.errors.NotAModelError, match="build_model"):
             call()

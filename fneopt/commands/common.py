@@ -23,7 +23,7 @@ from fneopt.network import Network
 SHARED_KEYS: tuple[str, ...] = ("status", "message", "seconds", "n_solves", "residuals", "null_reasons")
 
 #: ``--solver`` names (fneopt.solve.BACKEND_NAMES; repeated here so parsing needs no solver import)
-SOLVER_NAMES: tuple[str, ...] = ("auto", "highs", "clarabel", "osqp", "cvxpy", "cvxpy-highs")
+SOLVER_NAMES: tuple[str, ...] = ("auto", "highs", "clarabel", "crossover", "osqp", "cvxpy", "cvxpy-highs")
 
 #: ``--normalisation`` names (fneopt.bounds.add_eta), besides a positive number
 NORMALISATIONS: tuple[str, ...] = ("auto", "midrange", "mean-normal")

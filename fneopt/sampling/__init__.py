@@ -2,7 +2,7 @@
 
 Modules (import from them directly; this package imports nothing). The reduced polytope the
 sampler walks in (linear form, implicit equalities, reduction to the affine hull) is its own layer,
-:mod:`fneopt.polytope`, below the sampler and the analyses; ``fneopt.sampling.polytope`` re-exports it.
+:mod:`fneopt.polytope`, below the sampler and the analyses.
 
 - :mod:`~fneopt.sampling.hit_and_run`: the batched hit-and-run walk (coordinate / random directions);
 - :mod:`~fneopt.sampling.kernels`: compiled (numba) coordinate steps and rank scores for the diagnostics;

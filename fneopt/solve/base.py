@@ -64,7 +64,7 @@ class Outcome:
     #: a Farkas certificate on the equality rows when the problem is infeasible, if the backend has one
     farkas_eq: np.ndarray | None = field(default=None, repr=False)
     #: at an optimum, multipliers ``y`` (equality rows) and ``z >= 0`` (rows of ``G x <= h``) in the
-    #: convention of :func:`fneopt.certificates.upper_bound`: ``min c @ x >= -upper_bound(model, -c, y, z)``
+    #: convention of :func:`fneopt.solve.duality.upper_bound`: ``min c @ x >= -upper_bound(model, -c, y, z)``
     dual_eq: np.ndarray | None = field(default=None, repr=False)
     dual_ineq: np.ndarray | None = field(default=None, repr=False)
 

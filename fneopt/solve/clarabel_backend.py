@@ -128,8 +128,9 @@ class ClarabelSession(Session):
         seconds = time.perf_counter() - start
         raw = str(sol.status)
         status = translate(STATUS_TABLE, raw)
-        if status is not Status.OPTIMAL:
+        if status not in (Status.OPTIMAL, Status.INACCURATE):
             return Outcome(status, raw, None, float(sol.obj_val), int(sol.iterations), seconds)
+        # AlmostSolved keeps its point and multipliers: a caller that certifies them needs no status
         # Clarabel's z (c + A^T z = 0, z in the dual cones) is already the certificate's (y, z) on the first rows
         z = np.asarray(sol.z, dtype=float)
         n_eq, n_g = self.model.A_eq.shape[0], self.model.G.shape[0]

@@ -45,7 +45,8 @@ class CrossoverSession(Session):
         import highspy
 
         self._highspy = highspy
-        self._ipm = ClarabelSession(model, SolverOptions(tolerance=START_TOLERANCE, time_limit=options.time_limit))
+        self._ipm = ClarabelSession(model, SolverOptions(tolerance=START_TOLERANCE, time_limit=options.time_limit,
+                                                         max_iter=options.max_iter))
         self._highs = HighsSession(model, SolverOptions(simplex="primal", time_limit=options.time_limit))
         h = self._highs._h
         h.setOptionValue("simplex_strategy", PRIMAL_SIMPLEX)
@@ -81,6 +82,10 @@ class CrossoverSession(Session):
         out = self._highs.minimize(q)  # simplex from the crossover basis (or the last one)
         return Outcome(out.status, out.raw_status, out.x, out.objective, iterations + out.iterations,
                        time.perf_counter() - start, out.farkas_eq, out.dual_eq, out.dual_ineq)
+
+    def face(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The optimal face of the last vertex (:meth:`HighsSession.face`)."""
+        return self._highs.face()
 
     def _stacked(self):
         if not hasattr(self, "_A_all"):

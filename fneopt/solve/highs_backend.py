@@ -112,6 +112,7 @@ class HighsSession(Session):
         lp.a_matrix_.value_ = A.data.astype(float)
         h.passModel(lp)
         self._h = h
+        self._highspy = highspy
         self._solved_once = False
         self._n_eq = model.A_eq.shape[0]
 
@@ -146,6 +147,20 @@ class HighsSession(Session):
             except Exception:  # noqa: BLE001 - the certificate is a courtesy for the message
                 farkas = None
         return Outcome(status, raw, None, float("nan"), iters, seconds, farkas)
+
+    def face(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The optimal face of the last solve, from its basis: rows of ``G`` and columns at their bound.
+
+        Nonbasic rows of ``G`` hold with equality at the vertex, nonbasic columns sit at a bound;
+        with the equality rows they fix the vertex. None without a valid basis.
+        """
+        basis = self._h.getBasis()
+        if not basis.valid:
+            return None
+        rows = np.array([int(v) for v in basis.row_status[self._n_eq:]], dtype=np.int64)
+        cols = np.array([int(v) for v in basis.col_status], dtype=np.int64)
+        basic = int(self._highspy.HighsBasisStatus.kBasic)
+        return np.flatnonzero(rows != basic), np.flatnonzero((cols != basic) & np.isfinite(self.model.lb))
 
     def change_coefficients(self, rows: np.ndarray, col: int, values: np.ndarray) -> None:
         """Change matrix entries of one column in place; the basis is kept for the next hot start."""

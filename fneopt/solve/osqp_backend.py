@@ -58,8 +58,13 @@ class OsqpSession(Session):
         seconds = time.perf_counter() - start
         raw = str(res.info.status)
         status = translate(STATUS_TABLE, raw)
-        x = np.array(res.x) if status is Status.OPTIMAL else None
-        return Outcome(status, raw, x, float(res.info.obj_val), int(res.info.iter), seconds)
+        # the point and multipliers of any run that produced them: a certified caller needs no status
+        x = np.array(res.x, dtype=float)
+        y = np.array(res.y, dtype=float)
+        usable = status not in (Status.INFEASIBLE, Status.UNBOUNDED) and bool(np.all(np.isfinite(x)))
+        n_eq, n_g = self.model.A_eq.shape[0], self.model.G.shape[0]
+        return Outcome(status, raw, x if usable else None, float(res.info.obj_val), int(res.info.iter), seconds,
+                       dual_eq=y[:n_eq] if usable else None, dual_ineq=y[n_eq:n_eq + n_g] if usable else None)
 
 
 class OsqpBackend(Backend):

@@ -9,7 +9,7 @@ import numpy as np
 from fneopt.errors import InfeasibleError, SolverError, VerificationError
 from fneopt.model import ForceModel, Residuals
 from fneopt.solve.base import Outcome, Session
-from fneopt.solve.certificates import dual_infeasibility, upper_bound
+from fneopt.solve.duality import dual_infeasibility, upper_bound
 from fneopt.solve.status import Status
 
 
@@ -43,7 +43,7 @@ class Solution:
         Provenance.
     gap
         ``objective`` minus the lower bound that the solver's multipliers prove by weak duality
-        (:func:`fneopt.solve.certificates.upper_bound`), scaled units: the optimum lies in
+        (:func:`fneopt.solve.duality.upper_bound`), scaled units: the optimum lies in
         ``[objective - gap, objective]``. NaN where the backend gives no multipliers (OSQP, cvxpy)
         or the target is not a force model.
     """
@@ -117,7 +117,7 @@ def verify_outcome(model: ForceModel, outcome: Outcome, c: np.ndarray, backend: 
             f"(balance {tol.balance:g}, constraints {tol.constraint:g})")
     objective = float(np.dot(c, outcome.x))
     gap = duality_gap(model, outcome, c, objective)
-    if np.isfinite(gap_tolerance) and np.isfinite(gap):
+    if np.isfinite(gap_tolerance) and isinstance(model, ForceModel):  # also where the certified gap is infinite
         _check_optimality(model, outcome, c, objective, backend, gap_tolerance)
     return Solution(Status.OPTIMAL, outcome.x, objective, res, backend, outcome.raw_status,
                     outcome.iterations, outcome.seconds, gap)
@@ -132,6 +132,8 @@ def _check_optimality(model: ForceModel, outcome: Outcome, c: np.ndarray, object
     """A simplex 'optimal' must be optimal by the solver's own standard: its multipliers dual feasible
     (to :data:`DUAL_INFEASIBILITY_TOL`) and their dual objective equal to the primal one (``tolerance``
     relative). A stale or wrong hot start fails one of the two."""
+    if outcome.dual_eq is None:
+        raise VerificationError(f"{backend} returned 'optimal' without multipliers: nothing proves it")
     minus_c = -np.asarray(c, dtype=float)
     worst = dual_infeasibility(model, minus_c, outcome.dual_eq, outcome.dual_ineq)
     dual_value = float(np.dot(model.b_eq, outcome.dual_eq))

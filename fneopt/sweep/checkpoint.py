@@ -1,7 +1,7 @@
 """Finished chunks of a bounds sweep on disk, so that a killed sweep resumes without redoing them.
 
 A checkpoint folder holds ``manifest.json`` (what the sweep is: a fingerprint of the model's
-matrices, the certified error, the mode) and one ``chunk-<key>.npz`` per finished chunk, where the
+matrices, the certified error, the paths and solver options) and one ``chunk-<key>.npz`` per finished chunk, where the
 key is a hash of the chunk's objectives. Files are written to a temporary name and renamed, so a
 reader sees a whole chunk or none. A rerun with the same model and settings reads every finished
 chunk and computes only the others; a folder of another sweep is refused, never mixed in.
@@ -21,10 +21,11 @@ import numpy as np
 from fneopt.errors import FneoptError
 from fneopt.model import ForceModel
 
-MANIFEST_FORMAT = "fneopt-bounds-checkpoint/1"
-#: arrays every chunk file holds (one entry per objective, except ``attained_min``: one per variable)
-CHUNK_FIELDS = ("cols", "senses", "lower", "upper", "path", "iterations", "seconds", "residual", "attained_min",
-                "deferred", "deferred_y", "deferred_z", "worst_residuals")
+MANIFEST_FORMAT = "fneopt-bounds-checkpoint/2"
+#: arrays every chunk file holds (one entry per objective, except ``solves``: one per path, ``attained_min``: one
+#: per contact, ``worst_residuals``, and the multipliers of the deferred objectives)
+CHUNK_FIELDS = ("cols", "senses", "lower", "upper", "path", "solves", "attained_min", "deferred", "deferred_y",
+                "deferred_z", "worst_residuals")
 
 
 class CheckpointError(FneoptError):

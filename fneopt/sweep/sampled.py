@@ -1,25 +1,27 @@
 """<eta> from a random sample of contacts, with a confidence interval: bounds of K contacts, not all.
 
 The mean indeterminacy over a packing is a population mean over its M load-bearing contacts.
-Bounding K contacts drawn without replacement gives an unbiased estimate, and the t interval
-with the finite-population correction ``sqrt((M - K) / (M - 1))`` covers it at the stated level
-(it shrinks to zero width when every contact is drawn). With ``eta_error`` the sample grows in
-batches until the half-width relative to the estimate is at most that.
+Bounding K contacts drawn without replacement gives an unbiased estimate, and the t interval with
+the finite-population correction ``sqrt((M - K) / (M - 1))`` covers it at the stated level (zero
+width when every contact is drawn).
+
+With a target relative half-width, the sample is not grown until the interval looks narrow enough
+(stopping on the observed half-width makes the nominal interval anti-conservative). It is Stein's
+two-stage procedure (Stein 1945): a pilot of K contacts gives the standard deviation ``s0`` and the
+total size ``N`` it needs; the second stage draws the other ``N - K`` contacts at once, and the
+interval ``mean_N +- t_{K-1} s0 / sqrt(N) * fpc`` has the stated coverage (for normal per-contact
+eta; its width is fixed by the pilot, not by the data that decide when to stop).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import scipy.stats
-
-from fneopt.certificates import Certifier
-from fneopt.errors import ModelError
-from fneopt.model import ForceModel
-from fneopt.sweep.engine import DEFAULT_ERROR, SweepResult, certified_bounds
-from fneopt.sweep.selection import Selection
 
 #: confidence level of the interval
 LEVEL = 0.95
@@ -32,20 +34,25 @@ class SampledEta:
     Attributes
     ----------
     estimate
-        Sample mean of eta per component (``n``, ``t``, ...) and ``all`` (every component's eta).
+        Sample mean of eta per component (``n``, ``t``, ...) and ``all`` (the per-contact mean of
+        every component's eta).
     half_width
         Half-width of the 95% confidence interval of each estimate (same keys).
-    sampled, population
-        Contacts drawn, and load-bearing contacts in the model.
-    bounds
-        The certified bounds of the drawn contacts.
+    sampled, pilot, population
+        Contacts drawn in all and in the first stage, and load-bearing contacts in the model.
+    method
+        ``one-stage`` (a fixed sample) or ``two-stage (Stein)`` (a target relative half-width).
+    target
+        The target relative half-width of the two-stage procedure (None: one stage).
     """
 
     estimate: dict[str, float]
     half_width: dict[str, float]
     sampled: int
+    pilot: int
     population: int
-    bounds: SweepResult
+    method: str
+    target: float | None = None
 
     def interval(self, component: str = "all") -> tuple[float, float]:
         """The 95% confidence interval of ``estimate[component]``."""
@@ -53,76 +60,48 @@ class SampledEta:
 
     def as_dict(self) -> dict[str, Any]:
         return {"estimate": self.estimate, "half_width": self.half_width, "level": LEVEL, "sampled": self.sampled,
-                "population": self.population, "bounds": self.bounds.as_dict()}
+                "pilot": self.pilot, "population": self.population, "method": self.method, "target": self.target}
 
 
-def mean_interval(values: np.ndarray, population: int) -> tuple[float, float]:
-    """Mean and 95% t half-width of a sample drawn without replacement from ``population`` values."""
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
+def _fpc(k: int, population: int) -> float:
+    return math.sqrt(max(population - k, 0) / max(population - 1, 1))
+
+
+def per_contact(table: pd.DataFrame) -> dict[str, np.ndarray]:
+    """The eta values of the live rows per component and ``all`` (per-contact mean of the components)."""
+    live = table[table["status"] != "rattler"]
+    out = {comp: live.xs(comp, level="component")["eta"].to_numpy(float)
+           for comp in dict.fromkeys(live.index.get_level_values("component"))}
+    out["all"] = live["eta"].groupby(level="contact").mean().to_numpy(float)
+    return {k: v[np.isfinite(v)] for k, v in out.items()}
+
+
+def second_stage_size(pilot: pd.DataFrame, population: int, target: float) -> int:
+    """Stein's total sample size for a relative half-width ``target`` of the overall <eta>."""
+    v = per_contact(pilot)["all"]
     k = v.size
-    if k == 0:
-        return float("nan"), float("nan")
-    if k == 1:
-        return float(v[0]), float("inf") if population > 1 else 0.0
-    fpc = np.sqrt(max(population - k, 0) / max(population - 1, 1))
-    half = scipy.stats.t.ppf(0.5 + LEVEL / 2, k - 1) * v.std(ddof=1) / np.sqrt(k) * fpc
-    return float(v.mean()), float(half)
+    if k < 2 or not np.isfinite(v.mean()) or v.mean() == 0:
+        return population
+    half_infinite = (scipy.stats.t.ppf(0.5 + LEVEL / 2, k - 1) * v.std(ddof=1) / (target * abs(v.mean()))) ** 2
+    # with the finite-population correction: n (M - 1) = n_inf (M - n)
+    need = half_infinite * population / (population - 1 + half_infinite)
+    return int(min(population, max(k, math.ceil(need))))
 
 
-def sampled_eta(
-    model: ForceModel,
-    sample: int,
-    seed: int | np.random.Generator,
-    *,
-    eta_error: float | None = None,
-    error: float | None = DEFAULT_ERROR,
-    components: tuple[str, ...] | None = None,
-    normalisation: str | float = "auto",
-    workers: int | None = None,
-    progress: bool = False,
-) -> SampledEta:
-    """Estimate <eta> from the certified bounds of ``sample`` random load-bearing contacts.
-
-    Parameters
-    ----------
-    model
-        The force model.
-    sample
-        Contacts per batch (the whole sample without ``eta_error``).
-    seed
-        Seed or Generator of the draw.
-    eta_error
-        Keep drawing batches of ``sample`` more contacts until the half-width of the overall
-        <eta> is at most this fraction of it (or every contact is drawn).
-    error, components, normalisation, workers, progress
-        As :func:`fneopt.sweep.certified_bounds`. The ``mean-normal`` scale of tangential eta is
-        the sample's mean normal midrange.
-
-    Returns
-    -------
-    SampledEta
-    """
-    if eta_error is not None and not (np.isfinite(eta_error) and eta_error > 0):
-        raise ModelError(f"eta_error must be a positive fraction, got {eta_error!r}")
-    if int(sample) < 2:
-        raise ModelError(f"a sample needs at least 2 contacts for an interval, got {sample}")
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    population = model.n_contacts
-    order = rng.permutation(population)  # the draw: a prefix of one random order
-    cert = Certifier(model, method="relative-interior", solver="clarabel")
-    k = min(int(sample), population)
-    while True:
-        ids = tuple(int(v) for v in model.network.contact_id[np.sort(order[:k])])
-        result = certified_bounds(model, error=error, selection=Selection(contacts=ids, components=components),
-                                  normalisation=normalisation, workers=workers, progress=progress, certifier=cert)
-        live = result.table[result.table["status"] != "rattler"]
-        estimate, half = {}, {}
-        for comp in dict.fromkeys(live.index.get_level_values("component")):
-            estimate[comp], half[comp] = mean_interval(live.xs(comp, level="component")["eta"].to_numpy(), population)
-        per_contact = live["eta"].groupby(level="contact").mean().to_numpy()
-        estimate["all"], half["all"] = mean_interval(per_contact, population)
-        done = eta_error is None or k >= population or half["all"] <= eta_error * abs(estimate["all"])
-        if done:
-            return SampledEta(estimate, half, k, population, result)
-        k = min(k + int(sample), population)
+def estimate(table: pd.DataFrame, population: int, pilot: pd.DataFrame | None = None,
+             target: float | None = None) -> SampledEta:
+    """The estimate and its interval from the sampled bounds (``pilot``: the first stage, if two)."""
+    values = per_contact(table)
+    spread = per_contact(pilot) if pilot is not None else values
+    est, half = {}, {}
+    for key, v in values.items():
+        s = spread.get(key, np.zeros(0))
+        est[key] = float(v.mean()) if v.size else float("nan")
+        if v.size == 0 or s.size < 2:
+            half[key] = float("nan") if v.size == 0 else (0.0 if v.size >= population else float("inf"))
+            continue
+        t = scipy.stats.t.ppf(0.5 + LEVEL / 2, s.size - 1)
+        half[key] = float(t * s.std(ddof=1) / math.sqrt(v.size) * _fpc(v.size, population))
+    n = int(table.index.get_level_values("contact").nunique())
+    first = int(pilot.index.get_level_values("contact").nunique()) if pilot is not None else n
+    return SampledEta(est, half, n, first, population, "two-stage (Stein)" if pilot is not None else "one-stage", target)

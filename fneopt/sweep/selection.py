@@ -53,11 +53,8 @@ class Selection:
             raise ModelError(f"unknown components {unknown}; this model has {list(model.component_names)}")
         keep = np.ones(model.n_contacts, dtype=bool)
         if self.contacts is not None:
-            from fneopt.bounds import contact_rows
-
-            picked, _ = contact_rows(model, self.contacts)
             only = np.zeros(model.n_contacts, dtype=bool)
-            only[picked] = True
+            only[contact_rows(model, self.contacts)] = True
             keep &= only
         if self.region is not None:
             keep &= self._in_region(model)
@@ -66,12 +63,21 @@ class Selection:
             k = int(self.sample)
             if k < 1:
                 raise ModelError(f"sample must be at least 1 contact, got {self.sample}")
-            if self.seed is None:
-                raise ModelError("a random sample of contacts needs a seed")
-            rng = self.seed if isinstance(self.seed, np.random.Generator) else np.random.default_rng(self.seed)
-            if k < rows.size:
-                rows = np.sort(rng.choice(rows, size=k, replace=False))
+            rows = np.sort(self.draw_order(rows)[:k])
         return rows, names
+
+    def draw_order(self, rows: np.ndarray) -> np.ndarray:
+        """``rows`` in the random order of this selection's seed: a sample of k is the first k.
+
+        Raises
+        ------
+        ModelError
+            No seed.
+        """
+        if self.seed is None:
+            raise ModelError("a random sample of contacts needs a seed")
+        rng = self.seed if isinstance(self.seed, np.random.Generator) else np.random.default_rng(self.seed)
+        return np.asarray(rows)[rng.permutation(len(rows))]
 
     def _in_region(self, model: ForceModel) -> np.ndarray:
         net = model.network
@@ -109,6 +115,25 @@ class Selection:
             "selected_contacts": int(len(rows)),
             "load_bearing_contacts": int(model.n_contacts),
         }
+
+
+def contact_rows(model: ForceModel, contacts) -> np.ndarray:
+    """Model rows of the given input contact ids (pruned ones, rattlers, have no row).
+
+    Raises
+    ------
+    ModelError
+        Ids that are neither load-bearing contacts nor pruned ones, named.
+    """
+    try:
+        asked = np.unique(np.asarray(contacts, dtype=np.int64).ravel())
+    except (TypeError, ValueError):
+        raise ModelError(f"contacts must be integer contact ids, got {contacts!r}") from None
+    known = np.concatenate([model.network.contact_id, np.asarray(model.prune_report.contacts, dtype=np.int64)])
+    missing = np.setdiff1d(asked, known)
+    if missing.size:
+        raise ModelError(f"unknown contact ids {missing[:10].tolist()}: the network has ids 0..{model.input_contacts - 1}")
+    return np.flatnonzero(np.isin(model.network.contact_id, asked))
 
 
 def parse_region(text: str) -> tuple[tuple[float, float], ...]:

@@ -2,8 +2,11 @@
 
 Every case is checked on every backend that supports it (:data:`BACKENDS`; HiGHS and OSQP solve
 LPs only) and gives either an exact / closed-form value, agreement with a cross-checked
-reference (HiGHS vertices, confirmed by Clarabel), or a named error. ``tests/hard/test_cases.py``
-asserts every outcome; ``benchmarks/hard_cases.py`` prints them as a table.
+reference (HiGHS vertices, confirmed by Clarabel), or a named error. Bounds come from the one
+engine, :func:`fneopt.bounds`, run per backend as :data:`ENGINE` says, and each result must carry
+the status the engine proves for it (:data:`STATUS` on periodic networks, :data:`OPEN_STATUS` on
+open ones). ``tests/hard/test_cases.py`` asserts every outcome; ``benchmarks/hard_cases.py``
+prints them as a table.
 
 Tolerances (relative to the mean normal force ``<f>`` of the case unless said otherwise) are
 those of ``tests/conftest.py``: simplex vertices ``EXACT_TOL``, interior point
@@ -20,8 +23,7 @@ from functools import cache
 import numpy as np
 from conftest import CROSS_SOLVER_TOL, EXACT_TOL, OSQP_TOL
 
-from fneopt.bounds import BoundsResult, contact_bounds
-from fneopt.errors import FneoptError, InfeasibleError, ModelError, SolverError
+from fneopt.errors import FneoptError, InfeasibleError, ModelError
 from fneopt.model import ForceModel, build_model
 from fneopt.network import Network
 from fneopt.scenes import square, triangular
@@ -29,6 +31,7 @@ from fneopt.scenes.groove import groove, groove_bounds
 from fneopt.scenes.jammed import jammed
 from fneopt.shear import max_shear, unit_shear
 from fneopt.solve import SolverOptions, get_backend, minimize
+from fneopt.sweep import BoundsResult, bounds
 
 #: every backend; LP-only ones are skipped for cones
 BACKENDS = ("highs", "clarabel", "osqp", "cvxpy")
@@ -39,6 +42,18 @@ TOL = {"highs": EXACT_TOL, "clarabel": CROSS_SOLVER_TOL, "cvxpy": CROSS_SOLVER_T
 NEAR_EMPTY_TOL = 1e-5
 #: largest accepted residual of a verified network, per backend (OSQP's verification default)
 RESIDUAL = {"highs": 1e-6, "clarabel": 1e-6, "cvxpy": 1e-6, "osqp": 1e-2}
+#: how each backend runs the bounds engine: HiGHS vertex-exact (hot-started simplex, then crossover for
+#: what it leaves wider than the error); Clarabel certified to the default error 1e-6 <f> (= CROSS_SOLVER_TOL);
+#: OSQP the fast mode, certified to its TOL (ADMM, then interior point and crossover for what stays wider);
+#: cvxpy the reference (no multipliers: its intervals stay open)
+ENGINE = {"highs": dict(exact=True, backend="highs"), "clarabel": dict(backend="clarabel"),
+          "osqp": dict(backend="osqp", error=OSQP_TOL), "cvxpy": dict(backend="cvxpy")}
+#: BoundsResult.status on a periodic network (the stress trace row bounds every force: a finite box)
+STATUS = {"highs": "exact", "clarabel": "certified", "osqp": "certified", "cvxpy": "uncertified"}
+#: ... on an open network (walls, grooves: no box bounds the forces): the same. Interior-point and ADMM
+#: multipliers leave a reduced cost of the wrong sign that no box pays for (an open interval), so those
+#: objectives go on to the crossover vertex, whose multipliers certify them without a box; cvxpy stays open
+OPEN_STATUS = dict(STATUS)
 
 
 @dataclass(frozen=True)
@@ -181,7 +196,13 @@ def packing_4d() -> Network:
 
 # ============================================================================ checks
 def _bounds(model: ForceModel, backend: str, contacts=None) -> BoundsResult:
-    return contact_bounds(model, solver=backend, contacts=contacts)
+    return bounds(model, contacts=contacts, **ENGINE[backend])
+
+
+def escalations(result: BoundsResult) -> int:
+    """Solves on a later path than the first (what the old ``fallbacks`` counted: answers the first
+    solver left wider than the error, sent on to the next path)."""
+    return int(sum(result.n_solves[p] for p in result.paths[1:]))
 
 
 def _mean_f(result: BoundsResult) -> float:
@@ -204,15 +225,24 @@ def _compare(result: BoundsResult, lo: np.ndarray, hi: np.ndarray, scale: float,
     return err, err <= tol
 
 
+def _status_ok(res: BoundsResult, expected: str) -> tuple[str, bool]:
+    return f"status {res.status}" + ("" if res.status == expected else f" (expected {expected})"), \
+        res.status == expected
+
+
 def check_exact_bounds(model: ForceModel, backend: str, lo, hi, scale: float | None = None,
-                       tol: float | None = None, contacts=None) -> tuple[str, bool, float]:
-    """Bounds of every component against exact (lo, hi) arrays in table order."""
+                       tol: float | None = None, contacts=None, status: str | None = None) -> tuple[str, bool, float]:
+    """Bounds of every component against exact (lo, hi) arrays in table order, with the result's ``status``
+    (default ``STATUS[backend]``, that of a periodic network)."""
     res = _bounds(model, backend, contacts)
     scale = _mean_f(res) if scale is None else scale
     err, ok = _compare(res, np.broadcast_to(lo, len(res.table)), np.broadcast_to(hi, len(res.table)), scale,
                        TOL[backend] if tol is None else tol)
-    ok = ok and res.residuals.max <= RESIDUAL[backend]
-    return f"max error {err:.2g} <f>, {res.lps_solved} LPs, {res.fallbacks} fallbacks", ok, res.residuals.max
+    text, good = _status_ok(res, STATUS[backend] if status is None else status)
+    ok = ok and good and res.residuals.max <= RESIDUAL[backend]
+    # total_solves: every solver call (the old lps_solved); escalated: the old fallbacks (see escalations)
+    return (f"max error {err:.2g} <f>, {res.total_solves} solves, {escalations(res)} escalated, {text}"), \
+        ok, res.residuals.max
 
 
 @cache
@@ -222,7 +252,8 @@ def _reference(key: str, backend: str) -> BoundsResult:
 
 
 def check_cross(key: str, backend: str, extra: Callable[[BoundsResult], tuple[str, bool]] | None = None):
-    """Bounds agree with HiGHS (TOL[backend]); HiGHS itself must agree with Clarabel (CROSS_SOLVER_TOL)."""
+    """Bounds agree with HiGHS (TOL[backend]); HiGHS itself must agree with Clarabel (CROSS_SOLVER_TOL).
+    Every reference model is periodic: both results carry their backend's :data:`STATUS`."""
     ref_name = "clarabel" if backend == "highs" else "highs"
     ref = _reference(key, ref_name)
     if backend in ("highs", "clarabel"):
@@ -232,8 +263,9 @@ def check_cross(key: str, backend: str, extra: Callable[[BoundsResult], tuple[st
         res = _bounds(model, backend, contacts)
     tol = max(TOL[backend], TOL[ref_name])
     err, ok = _compare(res, ref.table["min"].to_numpy(), ref.table["max"].to_numpy(), _mean_f(ref), tol)
-    ok = ok and res.residuals.max <= RESIDUAL[backend]
-    text = f"{err:.2g} <f> from {ref_name}, <eta> {res.eta_mean:.4g}"
+    status, good = _status_ok(res, STATUS[backend])
+    ok = ok and good and ref.status == STATUS[ref_name] and res.residuals.max <= RESIDUAL[backend]
+    text = f"{err:.2g} <f> from {ref_name} ({ref.status}), <eta> {res.eta_mean:.4g}, {status}"
     if extra is not None:
         more, good = extra(res)
         text += f"; {more}"
@@ -284,13 +316,15 @@ def _near_iso_thin(backend: str):
 
 
 def _near_iso_isotropic(backend: str):
+    # every backend, OSQP included: the sweep's set-up (Clarabel's relative-interior point) proves the
+    # polytope empty before any path runs (the old OSQP sweep was allowed a SolverError instead)
     net = near_isostatic(True)
     model = build_model(net, pressure=float(np.trace(measured_stress(net))) / 2)
-    also = (SolverError,) if backend == "osqp" else ()
-    return expect_error(InfeasibleError, lambda: _bounds(model, backend, contacts=[0]), also)
+    return expect_error(InfeasibleError, lambda: _bounds(model, backend, contacts=[0]))
 
 
 def _groove_case(opening: float, mu: float):
+    """The groove is open (walls, no stress row): :data:`OPEN_STATUS`, or ``unbounded`` when self-locking."""
     def check(backend: str):
         exact = groove_bounds(opening, 1.0, mu)
         model = build_model(groove(opening, 1.0), mu=mu or None)
@@ -299,9 +333,10 @@ def _groove_case(opening: float, mu: float):
         lo = np.array([exact[k][0] for k in names])
         hi = np.array([exact[k][1] for k in names])
         scale = max(float(exact["fn_left"][0]), 1.0)  # the weight, or the wedged normal force
-        if backend == "osqp" and opening < 1.0:  # ADMM stalls on forces 5.7e4 x the load scale
-            return expect_error(SolverError, lambda: check_exact_bounds(model, backend, lo, hi, scale=scale))
-        return check_exact_bounds(model, backend, lo, hi, scale=scale)
+        status = "unbounded" if not np.all(np.isfinite(hi)) else OPEN_STATUS[backend]
+        # OSQP on the collinear groove too: where ADMM stalls on forces 5.7e4 x the load scale (the old
+        # expected SolverError), the sweep sends the objective on to the interior point and crossover
+        return check_exact_bounds(model, backend, lo, hi, scale=scale, status=status)
 
     return check
 
@@ -321,14 +356,19 @@ def _chain_case(big: float, links: tuple[float, ...], mu: float | None):
 
 
 def _tri_tiny_mu(backend: str):
-    """mu = 1e-8 on triangular(4): the frictionless bounds (0, L) up to O(mu), |ft| <= 1e-6."""
+    """mu = 1e-8 on triangular(4): the frictionless bounds (0, L) up to O(mu), |ft| <= 1e-6.
+
+    The Coulomb rows leave a slack of mu fn ~ 1e-8, below the simplex's feasibility tolerance: a
+    vertex cannot be repaired into a certified network, so the vertex routes end on the tight
+    interior point and claim ``certified``, not ``exact``."""
     L = 4
     res = _bounds(build_model(triangular(L), mu=1e-8), backend)
     n, t = res.for_component("n"), res.for_component("t")
     err = max(float(np.max(np.abs(n["min"]))), float(np.max(np.abs(n["max"] - L))))
     tang = float(np.max(np.abs(t[["min", "max"]].to_numpy())))
+    status, good = _status_ok(res, "certified" if backend == "highs" else STATUS[backend])
     ok = err <= TOL[backend] + 1e-6 and tang <= max(1e-6, TOL[backend]) and res.residuals.max <= RESIDUAL[backend]
-    return f"fn error {err:.2g}, |ft| <= {tang:.2g}", ok, res.residuals.max
+    return f"fn error {err:.2g}, |ft| <= {tang:.2g}, {status}", ok and good, res.residuals.max
 
 
 def _trace_bound(res: BoundsResult) -> tuple[str, bool]:
@@ -339,7 +379,8 @@ def _trace_bound(res: BoundsResult) -> tuple[str, bool]:
 
 def _tau_near(mu: float):
     """At tau_m (1 - 1e-6) the polytope is ~1e-6 from empty: HiGHS against Clarabel at tolerance
-    1e-10 (CROSS_SOLVER_TOL), interior point at its default 1e-8 against HiGHS (NEAR_EMPTY_TOL)."""
+    1e-10 (CROSS_SOLVER_TOL), the others against HiGHS (NEAR_EMPTY_TOL, or OSQP's TOL). OSQP too:
+    where ADMM stalls on a polytope this thin (the old expected SolverError) the sweep escalates the objective."""
 
     def check(backend: str):
         net, tau, shear = shear_packing(mu)
@@ -350,30 +391,31 @@ def _tau_near(mu: float):
         def run():
             res = _bounds(model, backend, contacts=contacts)
             if backend == "highs":
-                ref = contact_bounds(model, solver="clarabel", contacts=contacts, options=SolverOptions(tolerance=1e-10))
+                ref = bounds(model, backend="clarabel", contacts=contacts, options=SolverOptions(tolerance=1e-10))
                 tol = CROSS_SOLVER_TOL
             else:
                 ref, tol = _bounds(model, "highs", contacts=contacts), max(TOL[backend], NEAR_EMPTY_TOL)
             err, agree = _compare(res, ref.table["min"].to_numpy(), ref.table["max"].to_numpy(), _mean_f(ref), tol)
-            ok = res.residuals.max <= RESIDUAL[backend] and agree
-            return f"feasible at tau_m (1 - 1e-6) = {tau * (1 - 1e-6):.6g}, {err:.2g} <f> from {ref.backend}", \
-                ok, res.residuals.max
+            # the reference: Clarabel certified (not exact mode), HiGHS exact
+            ref_ok = ref.status == ("certified" if backend == "highs" else STATUS["highs"])
+            status, good = _status_ok(res, STATUS[backend])
+            ok = res.residuals.max <= RESIDUAL[backend] and agree and good and ref_ok
+            return (f"feasible at tau_m (1 - 1e-6) = {tau * (1 - 1e-6):.6g}, {err:.2g} <f> from {ref.backend} "
+                    f"({ref.status}), {status}"), ok, res.residuals.max
 
-        if backend == "osqp":  # ADMM stalls on a polytope this thin
-            return expect_error(SolverError, run)
         return run()
 
     return check
 
 
 def _tau_beyond(mu: float):
+    """InfeasibleError on every backend, OSQP included: the sweep's set-up (Clarabel's relative-interior
+    point) proves the polytope empty before any path runs."""
     def check(backend: str):
         net, tau, shear = shear_packing(mu)
         p = 1e-2
         model = build_model(net, mu=mu or None, stress=p * (np.eye(2) + tau * (1 + 1e-4) * shear))
-        also = (SolverError,) if backend == "osqp" else ()
-        return expect_error(InfeasibleError, lambda: _bounds(model, backend, contacts=[int(model.network.contact_id[0])]),
-                            also)
+        return expect_error(InfeasibleError, lambda: _bounds(model, backend, contacts=[int(model.network.contact_id[0])]))
 
     return check
 
@@ -389,7 +431,7 @@ def _groove_pair(backend: str):
     model = build_model(groove_and_pair(F), mu=mu)
     lo = np.array([exact["fn_left"][0], exact["ft_left"][0], exact["fn_right"][0], exact["ft_right"][0], F, 0.0])
     hi = np.array([exact["fn_left"][1], exact["ft_left"][1], exact["fn_right"][1], exact["ft_right"][1], F, 0.0])
-    return check_exact_bounds(model, backend, lo, hi, scale=1.0)
+    return check_exact_bounds(model, backend, lo, hi, scale=1.0, status=OPEN_STATUS[backend])  # open: groove walls
 
 
 def _floating_load(backend: str):
@@ -409,7 +451,9 @@ def _rattler_chain(backend: str):
     chain = n[n["status"] == "rattler"]
     err = max(float(np.max(np.abs(lattice["min"]))), float(np.max(np.abs(lattice["max"] - L))))
     ok = pruned_ok and err <= TOL[backend] and len(chain) == length and (chain[["min", "max"]] == 0).all().all()
-    return f"{len(rep.grains)} rattlers in {rep.rounds} rounds, lattice error {err:.2g}", ok, res.residuals.max
+    status, good = _status_ok(res, STATUS[backend])
+    return (f"{len(rep.grains)} rattlers in {rep.rounds} rounds, lattice error {err:.2g}, {status}",
+            ok and good, res.residuals.max)
 
 
 def _big_square(backend: str):
@@ -475,11 +519,11 @@ CASES: tuple[HardCase, ...] = (
     HardCase("near-isostatic-thin", "agrees with HiGHS / Clarabel, contains the DEM network (z - z_iso = 0.075)",
              _near_iso_thin),
     HardCase("near-isostatic-isotropic", "InfeasibleError (isotropic p on a near-isostatic packing)",
-             _near_iso_isotropic, note="OSQP: SolverError accepted"),
+             _near_iso_isotropic),
     HardCase("collinear-groove", "closed form, opening 1e-3 deg (fn = 5.7e4 W)", _groove_case(1e-3, 0.0),
-             note="OSQP: SolverError (iteration limit)"),
+             note="OSQP: ADMM stalls, the sweep escalates"),
     HardCase("collinear-groove-mu-1e-6", "closed form, opening 1e-3 deg, mu = 1e-6", _groove_case(1e-3, 1e-6),
-             note="OSQP: SolverError (iteration limit)"),
+             note="OSQP: ADMM stalls, the sweep escalates"),
     HardCase("polydisperse-1:20", "fn in [0, p L a], ft = 0 (radii 10 and 0.5)", _chain_case(10.0, (0.5,), None)),
     HardCase("polydisperse-1:20-mu-0.5", "fn in [0, p L a], ft = 0 (radii 10 and 0.5, mu = 0.5)",
              _chain_case(10.0, (0.5,), 0.5)),
@@ -492,13 +536,13 @@ CASES: tuple[HardCase, ...] = (
     HardCase("mu-1e6-triangular", "agrees with HiGHS / Clarabel; max fn <= 3 L^2",
              lambda b: check_cross("tri-mu-1e6", b, _trace_bound)),
     HardCase("tau-1e-6-below-tau_m", "feasible, bounds verify, agree with HiGHS", _tau_near(0.0),
-             note="OSQP: SolverError (iteration limit)"),
+             note="OSQP: ADMM stalls, the sweep escalates"),
     HardCase("tau-1e-6-below-tau_m-mu-0.5", "feasible, bounds verify, agree with HiGHS", _tau_near(0.5),
-             note="OSQP: SolverError (iteration limit)"),
-    HardCase("tau-1e-4-beyond-tau_m", "InfeasibleError", _tau_beyond(0.0), note="OSQP: SolverError accepted",
-             known_failures=(("osqp", "OSQP returns bounds verified at its tolerance 1e-2 (fn >= -4.8e-4 <f>, force "
-                                      "balance 1.2e-5): a stress 1e-4 beyond tau_m is below what it can resolve"),)),
-    HardCase("tau-1e-4-beyond-tau_m-mu-0.5", "InfeasibleError", _tau_beyond(0.5), note="OSQP: SolverError accepted"),
+             note="OSQP: ADMM stalls, the sweep escalates"),
+    HardCase("tau-1e-4-beyond-tau_m", "InfeasibleError", _tau_beyond(0.0),
+             note="every backend: the sweep's Clarabel interior point proves it empty"),
+    HardCase("tau-1e-4-beyond-tau_m-mu-0.5", "InfeasibleError", _tau_beyond(0.5),
+             note="every backend: the sweep's Clarabel interior point proves it empty"),
     HardCase("disconnected-periodic", "two lattices in one cell: fn in [0, 2L]", _two_lattices),
     HardCase("disconnected-open", "groove closed form + floating pair fn = F", _groove_pair),
     HardCase("floating-cluster-net-load", "InfeasibleError (unsupported cluster with net load)", _floating_load),

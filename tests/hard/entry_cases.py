@@ -1,7 +1,7 @@
 """The hard-case catalogue, second part: the other entry points on the networks of ``cases.py``.
 
-:mod:`tests.hard.cases` checks ``contact_bounds`` on every hard network; this module runs the
-same networks (its builders, imported) through
+:mod:`tests.hard.cases` checks the bounds engine (``fneopt.bounds``) on every hard network; this
+module runs the same networks (its builders, imported) through
 
 - ``chebyshev_center`` (``center/...``; HiGHS and Clarabel, the two backends it is meant for):
   the centre verifies, the radius is >= 0 and equals the exact value where one is known
@@ -9,7 +9,8 @@ same networks (its builders, imported) through
   unique network's 0), else agrees between HiGHS and Clarabel; unbounded and empty sets raise a
   named error whose message says what is wrong;
 - ``sample`` (``sample/...``; hull and centre by HiGHS): every draw verifies (relative residual
-  <= :data:`SAMPLE_TOL`) and lies inside the per-contact HiGHS bounds (+ :data:`SAMPLE_TOL` <f>);
+  <= :data:`SAMPLE_TOL`) and lies inside the per-contact HiGHS bounds (+ :data:`SAMPLE_TOL` <f>;
+  vertex-exact, ``fneopt.bounds(..., exact=True, backend="highs")``, whose status must be ``exact``);
   a single-point set, an unbounded or an empty one raise a named error;
 - ``max_shear`` (``shear/...``; HiGHS and Clarabel): tau_m against ``triangular_tau_m`` and the
   chain lattices' exact values, HiGHS against Clarabel, and errors where no isotropic pressure
@@ -39,7 +40,6 @@ from functools import cache
 import numpy as np
 from conftest import CROSS_SOLVER_TOL, EXACT_TOL
 
-from fneopt.bounds import BoundsResult, contact_bounds
 from fneopt.center import chebyshev_center
 from fneopt.errors import FneoptError, InfeasibleError, ModelError
 from fneopt.model import ForceModel, build_model
@@ -48,6 +48,7 @@ from fneopt.sampling.sampler import sample
 from fneopt.scenes import square, triangular
 from fneopt.scenes.groove import groove, groove_bounds
 from fneopt.shear import max_shear, tau_upper_bound, triangular_tau_m
+from fneopt.sweep import BoundsResult, bounds
 
 from .cases import (
     NEAR_EMPTY_TOL,
@@ -142,11 +143,14 @@ BOUND_CONTACTS: dict[str, int] = {"tau-1e-6-below-tau_m": 12, "tau-1e-6-below-ta
 
 @cache
 def highs_bounds(name: str) -> BoundsResult:
-    """Per-contact HiGHS bounds of a case (the sampler's reference), on every contact or a subset."""
+    """Per-contact vertex-exact HiGHS bounds of a case (the sampler's reference), on every contact or a subset.
+
+    A reference is only one when the engine proves it (status ``exact``: every bound a vertex, certified to
+    the default error); the checks that use it fail otherwise (the old sweep raised instead)."""
     m = model(name)
     k = BOUND_CONTACTS.get(name)
     contacts = None if k is None else m.network.contact_id[:: max(1, m.n_contacts // k)]
-    return contact_bounds(m, solver="highs", contacts=contacts)
+    return bounds(m, exact=True, backend="highs", contacts=contacts)
 
 
 def force_scale(result: BoundsResult) -> float:
@@ -244,8 +248,9 @@ def _center_segment(name: str):
     def check(backend: str):
         b = highs_bounds(name)
         t = b.table
-        return check_center(name, backend, radius=segment_radius(t["min"], t["max"]), scale=force_scale(b),
-                            dimension=1)
+        text, ok, worst = check_center(name, backend, radius=segment_radius(t["min"], t["max"]), scale=force_scale(b),
+                                       dimension=1)
+        return f"{text}; reference bounds {b.status}", ok and b.status == "exact", worst
 
     return check
 
@@ -297,11 +302,13 @@ def check_sample(name: str) -> tuple[str, bool, float]:
         rows = ref.for_component(comp)
         ids = rows.index.to_numpy()
         vals = fn[:, ids] if k == 0 else ft[:, ids, k - 1]
-        out = max(out, float(np.max(rows["min"].to_numpy() - vals.min(axis=0))),
-                  float(np.max(vals.max(axis=0) - rows["max"].to_numpy())))
-    ok = s.x.shape[0] == N_DRAWS and worst <= SAMPLE_TOL and out / scale <= SAMPLE_TOL
+        # every draw inside the certified outer ends (the exact min and max lie within them)
+        out = max(out, float(np.max(rows["min_lower"].to_numpy() - vals.min(axis=0))),
+                  float(np.max(vals.max(axis=0) - rows["max_upper"].to_numpy())))
+    proven = ref.status in ("exact", "certified")  # mu = 1e-8: vertices cannot be certified, the interior point is
+    ok = s.x.shape[0] == N_DRAWS and worst <= SAMPLE_TOL and out / scale <= SAMPLE_TOL and proven
     return (f"{s.x.shape[0]} draws in dim {s.poly.dim}: worst residual {worst:.2g}, "
-            f"outside bounds by {max(out, 0.0) / scale:.2g} <f>"), ok, worst
+            f"outside bounds by {max(out, 0.0) / scale:.2g} <f> (bounds {ref.status})"), ok, worst
 
 
 def _sample_error(name: str, error: type[FneoptError], pattern: str):

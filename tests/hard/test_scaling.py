@@ -2,8 +2,9 @@
 
 The model scales variables by the force scale and rows by the length scale internally, so a
 packing measured in metres or micrometres, or loaded at 1e6 times the pressure, must give the
-same dimensionless figures: to SCALE_RTOL (relative) with HiGHS (vertices), to CROSS_SOLVER_TOL
-with Clarabel.
+same dimensionless figures: to SCALE_RTOL (relative) with HiGHS (vertices: ``fneopt.bounds`` in
+exact mode, status ``exact``), to CROSS_SOLVER_TOL with Clarabel (certified to the default error, status
+``certified``).
 """
 
 from __future__ import annotations
@@ -12,11 +13,11 @@ import numpy as np
 import pytest
 from conftest import CROSS_SOLVER_TOL
 
-from fneopt.bounds import contact_bounds
 from fneopt.model import build_model
 from fneopt.network import Network
 from fneopt.scenes.jammed import jammed
 from fneopt.shear import max_shear
+from fneopt.sweep import bounds
 
 #: relative change of eta / tau_m allowed under a rescaling, HiGHS
 SCALE_RTOL = 1e-7
@@ -38,8 +39,14 @@ def packing() -> Network:
 CONTACTS = np.arange(0, 120, 10)
 
 
+#: per solver: how the engine runs, and the status it must prove (a periodic packing: every bound certified)
+ENGINE = {"highs": (dict(exact=True, backend="highs"), "exact"), "clarabel": (dict(backend="clarabel"), "certified")}
+
+
 def _eta(net: Network, pressure: float, mu: float | None, solver: str) -> np.ndarray:
-    res = contact_bounds(build_model(net, mu=mu, pressure=pressure), solver=solver, contacts=CONTACTS)
+    kwargs, status = ENGINE[solver]
+    res = bounds(build_model(net, mu=mu, pressure=pressure), contacts=CONTACTS, **kwargs)
+    assert res.status == status, (net.source, pressure, res.status, res.worst_width)
     return res.table["eta"].to_numpy()
 
 

@@ -22,17 +22,10 @@ For ``max c^T x`` over the force polytope of a :class:`~fneopt.model.ForceModel`
   them turns the sum of corrections into ``W max_c(violation_c / a~_c)`` (a max instead of a
   sum: the optimum over ``t``, since ``U_c = W / a~_c``).
 
-This module needs only the model and numpy: it sits in the solve layer, beside verification
-(:mod:`fneopt.solve.verified` reports every solve's weak-duality gap with it). The feasible point
-that bounds a max from below (:func:`fneopt.certificates.repair`) needs an interior point, hence
-a centre, and lives above, in :mod:`fneopt.certificates`.
-
-Exact arithmetic aside: every figure is computed in float64, so "certified" means up to rounding
-(about 1e-13 relative here); contacts with no finite ``U_c`` (open boundaries) accept a per-contact
-violation below a rounding estimate as zero.
-
-Minimisation: ``min c^T x = -max (-c)^T x``. Objectives may come several at once (``c`` a dense or
-sparse matrix with one objective per row, ``y`` and ``z`` with one row per objective).
+The other end of an interval, a feasible point, needs an interior point: :mod:`fneopt.sweep.repair`.
+Computed in float64, "certified" means up to rounding (about 1e-13 relative here); contacts without a
+finite ``U_c`` accept a per-contact violation below a rounding estimate as zero. ``min c^T x = -max
+(-c)^T x``; ``c``, ``y``, ``z`` may hold one objective per row.
 """
 
 from __future__ import annotations
@@ -42,15 +35,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from fneopt.errors import ModelError
 from fneopt.model import ForceModel
 
 EPS = float(np.finfo(float).eps)
 #: safety factor on the floating-point error estimate of reduced costs (open boundaries only)
 ROUNDING_FACTOR = 64.0
 
-
-# ====================================================================== the box
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,17 +135,18 @@ def variable_box(model: ForceModel) -> VariableBox:
 
     With imposed stress the diagonal stress rows sum to ``sum_c (a_n,c fn_c + a_t,c . ft_c) = W``
     (``a_n = r_c . n_c / length_scale``, ``W = V tr(sigma) / (force_scale length_scale)``). Since
-    ``a_t . ft >= -h(-a_t) fn``, every term is at least ``a~_c fn_c >= 0`` when ``a~_c > 0``, hence
-    ``0 <= fn_c <= W / a~_c``. Contacts with ``a~_c <= 0`` (normals far from their branch
-    vectors), and every contact of an open network loaded through grain loads, get no finite
-    bound: the box says so (``inf``) rather than guess.
+    ``a_t . ft >= -h(-a_t) fn``, every term is at least ``a~_c fn_c``. When every ``a~_c > 0``
+    every term is >= 0, hence ``0 <= fn_c <= W / a~_c``. One contact with ``a~_c <= 0`` (a normal
+    far from its branch vector, large mu) can carry a negative term and lets the others exceed
+    ``W / a~_c``: then no contact gets a bound. Open networks, loaded through grain loads, have no
+    trace row. The box says so (``inf``) rather than guess.
 
     Returns
     -------
     VariableBox
         Bounds of every scaled variable and where they came from.
     """
-    m, n = model.n_contacts, model.n_vars
+    m = model.n_contacts
     rho = section_radius(model)
     diag = [k for k, lab in enumerate(model.eq_labels) if _is_diagonal_stress(lab)]
     inf = np.full(m, np.inf)
@@ -167,15 +158,15 @@ def variable_box(model: ForceModel) -> VariableBox:
     weights[diag] = 1.0
     row = np.asarray(model.A_eq.T @ weights).ravel()
     rhs = float(weights @ model.b_eq)
-    a_n = row[:m]
     a_t = row[m:].reshape(model.n_tangential, m) if model.n_tangential else np.zeros((0, m))
-    eff = a_n - section_support(model, -a_t)
-    fn_max = np.where(eff > 0, max(rhs, 0.0) / np.where(eff > 0, eff, 1.0), np.inf)
-    bad = int(np.sum(~np.isfinite(fn_max)))
-    why = "stress trace row" + (f" ({bad} contacts without a finite bound: a~_c <= 0)" if bad else "")
-    if n != row.size:  # pragma: no cover - layout guard
-        raise ModelError("trace row does not match the variable layout")
-    return _box(model, fn_max, rho, weights, row, rhs, eff, why)
+    eff = row[:m] - section_support(model, -a_t)
+    bad = np.flatnonzero(~(eff > 0))
+    if bad.size:
+        ids = model.network.contact_id[bad[:5]].tolist()
+        why = (f"none: {bad.size} contacts (ids {ids}...) have a~_c <= 0 (normal far from the branch vector at this "
+               "mu), so the trace row bounds no contact")
+        return _box(model, inf, rho, weights, row, rhs, eff, why)
+    return _box(model, max(rhs, 0.0) / eff, rho, weights, row, rhs, eff, "stress trace row")
 
 
 def _is_diagonal_stress(label: str) -> bool:
@@ -189,8 +180,6 @@ def _box(model, fn_max, rho, weights, row, rhs, eff, source) -> VariableBox:
     upper = np.concatenate([fn_max] + [reach] * model.n_tangential)
     return VariableBox(fn_max, lower, upper, weights, row, rhs, eff, source)
 
-
-# ====================================================================== the dual bound
 
 
 def _as_rows(a, n: int | None = None) -> tuple[np.ndarray, bool]:
@@ -289,7 +278,7 @@ def _bound_rows(model: ForceModel, C: np.ndarray, Y: np.ndarray, Z: np.ndarray |
         mag = mag + np.asarray(abs(Gt) @ Z.T).T
         value = value + Z @ model.h
     corr = _contact_terms(model, R, mag, U)
-    if box.trace_row is not None and box.finite:
+    if box.trace_row is not None and box.finite:  # finite: every a~_c > 0
         # shift y along the trace row: by the largest violation ratio (no wrong sign left), and by
         # the shift that minimises the mix with the per-contact box U
         viol, _ = _violation(model, R, mag)

@@ -1,44 +1,12 @@
-"""Certified bounds from approximate solver output: a dual certificate above, a repaired point below.
+"""The primal end of a certified interval: a truly feasible force network near an approximate one.
 
-The dual certificate (upper bound, variable box, trace shift) is :mod:`fneopt.solve.certificates`
-(solve layer, re-exported here); this module adds the feasible point (interior point, projection,
-repair) and the reusable :class:`Certifier`, which need a centre.
-
-For ``max c^T x`` over the force polytope of a :class:`~fneopt.model.ForceModel` (scaled variables
-``x = f / force_scale``):
-
-- **upper bound** (weak duality). For any ``y`` (one entry per equality row) and ``z >= 0`` (one
-  per row of ``G x <= h``), with the reduced cost ``r = A^T y + G^T z - c``,
-
-      c^T x = y^T b + z^T G x - r^T x <= y^T b + z^T h + sum_c max_{x_c in K_c} (-r_c^T x_c)
-
-  for every feasible ``x``, where ``K_c`` is a set known to contain contact ``c``'s variables:
-  ``0 <= fn_c <= U_c`` and ``ft_c / fn_c`` in the Coulomb section (the interval ``[-mu, mu]`` in
-  2D, the disc of radius ``mu`` for the exact 3D cone, the polygon of a pyramid). The per-contact
-  maximum is ``U_c max(0, -r_n + h(-r_t))`` with ``h`` the support function of the section, so
-  the bound is finite for every ``y`` once every ``U_c`` is (:func:`variable_box`). Because
-  ``K_c`` already implies the Coulomb rows, the bound without ``z`` is never worse than with it;
-  both are computed and the smaller is returned.
-- **trace shift**. In a periodic cell with imposed stress, the trace of the stress rows is one
-  equality ``sum_c (a_n fn + a_t . ft) = W`` with ``a_n = r_c . n_c / length_scale > 0``. Adding
-  ``t`` times it to ``y`` lowers every per-contact violation ``-r_n + h(-r_t)`` by at least
-  ``t a~_c`` (``a~_c = a_n - h(-a_t)``) at the price ``t W``; the smallest ``t`` that clears all of
-  them turns the sum of corrections into ``W max_c(violation_c / a~_c)`` (a max instead of a
-  sum: the optimum over ``t``, since ``U_c = W / a~_c``).
-- **lower bound** (a feasible point). :func:`repair` projects an approximate point onto
-  ``A x = b`` (one sparse LU of ``A A^T`` reused for every point), then mixes it with a strictly
-  interior point, ``x' = (1 - theta) x_p + theta x_int``, with the smallest ``theta`` that restores
-  every inequality (for cones, by convexity of ``||ft|| - mu fn`` along the segment). ``c^T x'`` is
-  attained by a force network, so it bounds the max from below.
-
-Together they give a certified interval ``[c^T x', bound]`` that contains the exact maximum
-whatever the quality of the solver's ``x``, ``y``, ``z``. Exact arithmetic aside: every figure is
-computed in float64, so "certified" means up to rounding (about 1e-13 relative here); contacts
-with no finite ``U_c`` (open boundaries) accept a per-contact violation below a rounding estimate
-as zero.
-
-Minimisation: ``min c^T x = -max (-c)^T x``. Objectives may come several at once (``c`` a dense or
-sparse matrix with one objective per row, ``y`` and ``z`` with one row per objective).
+A solver's point ``x`` for ``max c^T x`` may violate the constraints a little. :func:`repair`
+projects it onto ``A x = b`` (one sparse LU of ``A A^T`` reused for every point), then mixes it with
+a strictly interior point, ``x' = (1 - theta) x_p + theta x_int``, with the smallest ``theta`` that
+restores every inequality (for cones, by convexity of ``||ft|| - mu fn`` along the segment).
+``c^T x'`` is attained by a force network, so it bounds the max from below; the weak-duality
+bound above is :func:`fneopt.solve.duality.upper_bound`. :class:`Certifier` holds both for one
+model (box, interior point, factorisation), built once per sweep.
 """
 
 from __future__ import annotations
@@ -51,34 +19,15 @@ import scipy.sparse.linalg as spla
 
 from fneopt.errors import ModelError
 from fneopt.model import ForceModel, Residuals
-
-# the weak-duality maths lives in the solve layer; re-exported here (``from fneopt.certificates import upper_bound``)
-from fneopt.solve.certificates import (
-    EPS,
-    ROUNDING_FACTOR,
-    VariableBox,
-    _as_rows,
-    dual_infeasibility,
-    pyramid_vertices,
-    section_radius,
-    section_support,
-    upper_bound,
-    variable_box,
-)
+from fneopt.solve.duality import EPS, _as_rows, section_radius, upper_bound, variable_box
 
 #: relative regularisation of the normal equations A A^T (the projection is refined to rounding)
 REGULARISATION = 1e-13
 #: interior slack (scaled force units) below which a row counts as an implicit equality
 IMPLICIT_SLACK = 1e-9
+#: the face repair holds a row when its slack is below this fraction of the interior point's
+FACE_FRACTION = 0.1
 
-__all__ = [
-    "EPS", "IMPLICIT_SLACK", "REGULARISATION", "ROUNDING_FACTOR", "Certifier", "InteriorPoint", "Projector",
-    "Repaired", "VariableBox", "dual_infeasibility", "interior_point", "pyramid_vertices", "refine_dual", "repair",
-    "section_radius", "section_support", "upper_bound", "variable_box",
-]
-
-
-# ====================================================================== the feasible point
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,14 +58,15 @@ class InteriorPoint:
 
 
 class Projector:
-    """Orthogonal projection onto ``{A x = b, x[zero] = 0, G[rows] x = h[rows]}``, factorised once.
+    """Orthogonal projection onto ``{A x = b, x[zero] = 0, G[rows] x = h[rows], x[at_zero] = 0}``, factorised once.
 
     The normal matrix ``E E^T`` (E: the equality rows restricted to the non-zero columns) is
     factorised by a sparse LU with a tiny regularisation; a few refinement steps bring the
     residual to rounding, also for rank-deficient ``E`` (consistent right-hand sides).
     """
 
-    def __init__(self, model: ForceModel, zero_columns: np.ndarray | None = None, rows: np.ndarray | None = None):
+    def __init__(self, model: ForceModel, zero_columns: np.ndarray | None = None, rows: np.ndarray | None = None,
+                 at_zero: np.ndarray | None = None):
         n = model.n_vars
         keep = np.ones(n, dtype=bool)
         if zero_columns is not None and len(zero_columns):
@@ -126,6 +76,10 @@ class Projector:
         if rows is not None and len(rows):
             parts.append(model.G[np.asarray(rows, dtype=np.int64)])
             rhs.append(model.h[np.asarray(rows, dtype=np.int64)])
+        if at_zero is not None and len(at_zero):  # x[at_zero] = 0 as rows (the mix may lift them again)
+            at_zero = np.asarray(at_zero, dtype=np.int64)
+            parts.append(sp.csr_matrix((np.ones(at_zero.size), (np.arange(at_zero.size), at_zero)), shape=(at_zero.size, n)))
+            rhs.append(np.zeros(at_zero.size))
         full = sp.vstack(parts, format="csr")
         self.E = full[:, np.flatnonzero(keep)].tocsr()
         self.b = np.concatenate(rhs)
@@ -299,7 +253,8 @@ def repair(model: ForceModel, x: np.ndarray, interior: InteriorPoint, projector:
     rows = _free_rows(model, interior.zero_columns, interior.implicit_rows)
     s_p = _slacks(model, Xp)[:, rows]
     s_i = _slacks(model, interior.x[None, :])[0, rows]
-    need = np.where(s_p < 0, -s_p / np.maximum(s_i - s_p, 1e-300), 0.0)
+    with np.errstate(over="ignore"):  # a wild solver point: theta saturates at 1 (the interior point)
+        need = np.where(s_p < 0, -s_p / np.maximum(s_i - s_p, 1e-300), 0.0)
     theta = np.max(need, axis=1, initial=0.0)
     if model.has_cones:
         live = ~np.isin(model.soc_normal, interior.zero_columns)
@@ -318,8 +273,6 @@ def repair(model: ForceModel, x: np.ndarray, interior: InteriorPoint, projector:
         out.append(Repaired(Xr[k], float(theta[k]), float(np.max(np.abs(Xr[k] - X[k]), initial=0.0)), res))
     return out[0] if single else out
 
-
-# ====================================================================== a reusable context
 
 
 class Certifier:
@@ -350,6 +303,40 @@ class Certifier:
     def repair(self, x: np.ndarray) -> Repaired | list[Repaired]:
         """:func:`repair` with this model's interior point and factorisation."""
         return repair(self.model, x, self.interior, self.projector)
+
+    def face_of(self, x: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of ``G`` and normal-force columns that ``x`` nearly meets: slack below ``threshold``
+        (scaled) and below :data:`FACE_FRACTION` of the interior point's (thin rows: mu fn)."""
+        model = self.model
+        x = np.asarray(x, dtype=float)
+        inner = model.h - model.G @ self.interior.x
+        rows = np.flatnonzero(model.h - model.G @ x <= np.minimum(threshold, FACE_FRACTION * inner))
+        inner_fn = self.interior.x[:model.n_contacts]
+        cols = np.flatnonzero(x[:model.n_contacts] <= np.minimum(threshold, FACE_FRACTION * inner_fn))
+        return rows, cols
+
+    def repair_on_face(self, x: np.ndarray, rows: np.ndarray, at_bound: np.ndarray) -> Repaired:
+        """:func:`repair` of one LP point, projected onto a face: ``G[rows] x = h[rows]`` and
+        ``x[at_bound] = 0`` held as equalities (from the solver's basis, or :meth:`face_of`).
+
+        A vertex of a thin polytope (tiny mu: the Coulomb rows leave a slack mu fn) is moved off
+        its face by the plain projection onto ``A x = b`` by more than the interior point's slack,
+        and the mix then pulls it far inside; projected onto its face, it stays a vertex. One
+        factorisation per call: for the answers the plain repair leaves too wide.
+
+        Raises
+        ------
+        FneoptError
+            The face is not consistent with ``x`` (the repaired point fails verification), or cones.
+        """
+        model = self.model
+        if model.has_cones:
+            raise ModelError("the face repair takes LPs (cone faces are not linear)")
+        at_zero = np.setdiff1d(np.asarray(at_bound, dtype=np.int64), self.interior.zero_columns)
+        at_zero = at_zero[model.lb[at_zero] == 0]
+        rows = np.union1d(self.interior.implicit_rows, np.asarray(rows, dtype=np.int64)).astype(np.int64)
+        face = Projector(model, self.interior.zero_columns, rows, at_zero)
+        return repair(model, np.asarray(x, dtype=float), self.interior, face)
 
     def polish_primal(self, x: np.ndarray, iterations: int) -> np.ndarray:
         """Alternating projections between the equalities and the per-contact Coulomb sets.
@@ -392,19 +379,6 @@ class Certifier:
             best_y[better] = Y[better]
         return best_y[0] if single else best_y
 
-    def refine_dual(self, c: np.ndarray, x: np.ndarray, y: np.ndarray, threshold: float) -> np.ndarray:
-        """Equality multipliers fitted to the active set of ``x`` (one objective, max ``c^T x``).
-
-        Contacts with ``fn > threshold`` (scaled) are taken as carrying force: their reduced costs
-        must vanish up to the multipliers of the Coulomb rows they saturate (within
-        ``threshold``; for the exact cone, the cone's tangent plane at ``x``). The multipliers
-        ``w = (y, z_active)`` solve ``min ||E_S^T w - c_S||`` from the start ``y`` (regularised
-        normal equations, refined). Only ``y`` is returned: :func:`upper_bound` accounts for the
-        Coulomb rows through the per-contact sets, so any ``y`` gives a valid bound and this one
-        gives a tight one when the active set is right.
-        """
-        return refine_dual(self.model, c, x, y, threshold)
-
 
 def _project_sections(model: ForceModel, X: np.ndarray, dual: bool) -> np.ndarray:
     """Project every contact's variables (rows of X: points) onto ``||t|| <= s n``.
@@ -431,47 +405,3 @@ def _project_sections(model: ForceModel, X: np.ndarray, dual: bool) -> np.ndarra
     out[:, :m] = new_a
     out[:, m:] = new_b.reshape(out.shape[0], n_t * m)
     return out
-
-
-def refine_dual(model: ForceModel, c: np.ndarray, x: np.ndarray, y: np.ndarray, threshold: float) -> np.ndarray:
-    """See :meth:`Certifier.refine_dual`."""
-    m, n_t = model.n_contacts, model.n_tangential
-    x = np.asarray(x, dtype=float)
-    live = np.flatnonzero(x[:m] > threshold)
-    cols = np.concatenate([live + k * m for k in range(1 + n_t)])
-    rows = [model.A_eq[:, cols]]
-    if n_t and live.size:
-        fn = x[live]
-        ft = np.stack([x[live + (k + 1) * m] for k in range(n_t)])  # (n_t, L)
-        if n_t == 1 or model.cone.kind != "exact":
-            slack = model.h - model.G @ x
-            g = model.G[:, cols]
-            act = np.flatnonzero((slack <= threshold) & (np.asarray(abs(g).sum(axis=1)).ravel() > 0))
-            if act.size:
-                rows.append(g[act])
-        else:
-            norm = np.hypot(ft[0], ft[1])
-            slide = np.flatnonzero(model.mu * fn - norm <= threshold)
-            if slide.size:
-                u = ft[:, slide] / np.maximum(norm[slide], 1e-300)
-                L = live.size
-                rr = np.concatenate([np.arange(slide.size)] * 3)
-                cc = np.concatenate([slide, slide + L, slide + 2 * L])
-                vv = np.concatenate([np.full(slide.size, -model.mu), u[0], u[1]])
-                rows.append(sp.csr_matrix((vv, (rr, cc)), shape=(slide.size, cols.size)))
-    E = sp.vstack(rows, format="csr")  # (n_eq + active, |S|)
-    n_eq = model.A_eq.shape[0]
-    w = np.concatenate([np.asarray(y, dtype=float), np.zeros(E.shape[0] - n_eq)])
-    cs = np.asarray(c, dtype=float)[cols]
-    N = (E @ E.T).tocsc()
-    delta = REGULARISATION * float(np.max(np.abs(N.diagonal()), initial=1.0))
-    try:
-        lu = spla.splu((N + delta * sp.identity(N.shape[0], format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A")
-    except RuntimeError:
-        return np.asarray(y, dtype=float)
-    for _ in range(4):
-        res = cs - E.T @ w
-        if np.max(np.abs(res), initial=0.0) <= 16 * EPS * (1 + np.max(np.abs(cs), initial=0.0)):
-            break
-        w = w + lu.solve(E @ res)
-    return w[:n_eq]
