@@ -112,7 +112,8 @@ def test_bad_options_are_one_line_errors(jammed_truth):
 
 
 def test_active_set_polish_of_a_loose_solve(jammed_truth):
-    from fneopt.inference import _clarabel, inference_model, polish
+    from fneopt.inference import fit_problem, inference_model, polish
+    from fneopt.inference.qp import solve_clarabel
 
     rng = np.random.default_rng(4)
     truth = jammed_truth.recorded_force
@@ -124,15 +125,14 @@ def test_active_set_polish_of_a_loose_solve(jammed_truth):
     ft = np.einsum("md,md->m", noisy.recorded_force, noisy.tangent_basis()[:, 0])
     target = model.scaled(fn[kept], ft[kept])
     weights = np.full(model.n_vars, (model.force_scale / 0.02) ** 2)
-    import scipy.sparse as sp
-
-    loose = _clarabel(model, sp.diags(weights, format="csc"), -weights * target, S, s, 1e-4)
-    x = polish(model, weights, target, loose.x)
+    problem = fit_problem(model, weights, target, S, s)
+    loose = solve_clarabel(problem, 1e-4)
+    x = polish(problem, loose.x)
     assert x is not None and model.verify(x).max <= 1e-12
     off = np.max(np.abs(model.force_vectors(loose.x) - exact.forces[kept]))
     assert exact.polished == "active-set" and off > 1e-6
     assert np.max(np.abs(model.force_vectors(x) - exact.forces[kept])) <= 1e-12
-    assert polish(model, weights, target, loose.x + 0.1) is not None  # a wrong start is repaired by the active-set rounds
+    assert polish(problem, loose.x + 0.1) is not None  # a wrong start is repaired by the active-set rounds
 
 
 def test_cli_infer(tmp_path, capsys):
@@ -157,15 +157,15 @@ def test_cli_infer(tmp_path, capsys):
 
 
 def test_osqp_without_its_polish_is_rescued_by_the_active_set_polish(jammed_truth, monkeypatch):
-    import fneopt.inference as inference
+    import fneopt.inference.fit as inference
 
-    original = inference._osqp
+    original = inference.solve_osqp
 
-    def loose(P, q, A, lo, hi, tol):  # a loose solve whose own polish failed
-        fit = original(P, q, A, lo, hi, 1e-3)
+    def loose(problem, tol):  # a loose solve whose own polish failed
+        fit = original(problem, 1e-3)
         return dataclasses.replace(fit, polished="none")
 
-    monkeypatch.setattr(inference, "_osqp", loose)
+    monkeypatch.setattr(inference, "solve_osqp", loose)
     rng = np.random.default_rng(9)
     truth = jammed_truth.recorded_force
     noisy = dataclasses.replace(jammed_truth, recorded_force=truth + 0.05 * rng.standard_normal(truth.shape))

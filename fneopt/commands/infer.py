@@ -4,13 +4,16 @@ The balanced force network nearest to the measured one in weighted least squares
 (:func:`fneopt.inference.infer_forces`). ``S`` is in force units, or a percentage of the mean
 measured normal force (``10%``). ``--mu`` defaults to the ``mu`` stored by ``fneopt import
 photoelastic``. ``--solver osqp`` (default, fast, polished) or ``clarabel`` (accurate path).
+For data that cannot balance exactly: ``--sigma-balance S`` (soft balance), ``--candidates GAP``
+(unlisted pairs closer than GAP mean radii as unmeasured contacts), ``--gravity G`` (weights as
+loads, masses from ``--density`` / ``--thickness`` or the metadata).
 """
 
 from __future__ import annotations
 
 import argparse
 
-from fneopt.commands.common import load, print_json
+from fneopt.commands.common import load, nonnegative_float, positive_float, print_json
 from fneopt.errors import ModelError
 
 
@@ -38,8 +41,11 @@ def cmd_infer(args: argparse.Namespace) -> int:
     mean_fn = float(np.mean(fn)) if fn.size else 0.0
     sigma_n = parse_sigma(args.sigma_n, mean_fn, "--sigma-n")
     sigma_t = parse_sigma(args.sigma_t if args.sigma_t is not None else args.sigma_n, mean_fn, "--sigma-t")
+    sigma_balance = None if args.sigma_balance is None else parse_sigma(args.sigma_balance, mean_fn,
+                                                                        "--sigma-balance")
     result = infer_forces(net, sigma_n=sigma_n, sigma_t=sigma_t, mu=args.mu, stress=args.stress, solver=args.solver,
-                          tolerance=args.tolerance)
+                          tolerance=args.tolerance, sigma_balance=sigma_balance, candidates=args.candidates,
+                          gravity=args.gravity, density=args.density, thickness=args.thickness)
     if args.out:
         save_network(result.network(net), args.out)
     if args.changes:
@@ -49,14 +55,24 @@ def cmd_infer(args: argparse.Namespace) -> int:
         return 0
     before, after = result.residuals_before, result.residuals_after
     mu_text = f"mu = {result.mu:g}" if result.mu > 0 else "frictionless"
-    print(f"{net.source}: {len(result.table)} contacts; {mu_text}; stress {result.stress}; <fn> = "
-          f"{result.mean_normal_force:.6g}; sigma_n = {result.sigma_n:.4g}, sigma_t = {result.sigma_t:.4g}")
+    balance = "exact balance" if result.sigma_balance is None else f"soft balance sigma = {result.sigma_balance:.4g}"
+    print(f"{net.source}: {net.n_contacts} contacts; {mu_text}; stress {result.stress}; {balance}; <fn> = "
+          f"{result.mean_normal_force:.6g}; sigma_n = {result.sigma_n:.4g}, sigma_t = {result.sigma_t:.4g}"
+          + (f"; gravity {result.gravity:g}" if result.gravity is not None else ""))
+    if args.candidates is not None:
+        print(f"  candidates: {result.candidates_tried} unlisted pairs closer than {args.candidates:g} radii tried, "
+              f"{result.candidates_used} carry force")
     print(f"  {result.backend} {result.raw_status} (polish: {result.polished}), {result.iterations} iterations, "
           f"{result.seconds:.3f} s")
     print(f"  chi2 = {result.chi2:.6g} over {result.dof} constraints: chi2/dof = {result.chi2_per_dof:.4g}"
           + (f"; repeated measurements disagree by chi2 = {result.pair_chi2:.6g} over {result.pair_dof}"
              if result.pair_dof else ""))
-    print(f"  change per contact |f - f_meas| / <fn>: rms {result.rms_change:.4g}, max {result.max_change:.4g}")
+    parts = result.chi2_parts
+    if result.sigma_balance is not None:
+        print(f"  chi2 by part: data {parts['data']:.6g}, force balance {parts['force_balance']:.6g}, "
+              f"torque balance {parts['torque_balance']:.6g}")
+    print(f"  change per contact |f - f_meas| / <fn>: rms {result.rms_change:.4g}, max {result.max_change:.4g}; "
+          f"||F - F_meas|| / ||F_meas|| = {result.relative_change:.4g}")
     print(f"  inferred: {result.at_zero} contacts at zero force, {result.at_coulomb} at the Coulomb limit, "
           f"{int(result.table['rattler'].sum())} on rattlers (zero)")
     print("  residuals / <fn>        measured     inferred")
@@ -83,6 +99,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="free: balance only; measured: also impose the stress of the measured forces")
     p.add_argument("--solver", choices=("osqp", "clarabel"), default="osqp",
                    help="osqp (fast, polished) or clarabel (accurate; 3D cones)")
+    p.add_argument("--sigma-balance", default=None,
+                   help="soft balance: allowance for each grain's net force and torque / radius (force units or 10%%"
+                        " of <fn>), fitted with the data; default exact balance")
+    p.add_argument("--candidates", type=nonnegative_float, default=None, metavar="GAP",
+                   help="add unlisted pairs of disks closer than GAP mean radii (surface gap) as unmeasured contacts")
+    p.add_argument("--gravity", type=positive_float, default=None,
+                   help="gravity as a load along -y (2D) / -z (3D): acceleration, in units with mass x gravity = force")
+    p.add_argument("--density", type=positive_float, default=None,
+                   help="grain density for --gravity (default: the metadata's 'density')")
+    p.add_argument("--thickness", type=positive_float, default=None,
+                   help="2D: disk thickness for --gravity (default: the metadata's 'thickness')")
     p.add_argument("--tolerance", type=float, default=None, help="solver tolerance (OSQP 1e-7, Clarabel 1e-10)")
     p.add_argument("--out", default=None, help="write the network with the inferred forces (.json or CSV folder)")
     p.add_argument("--changes", default=None, help="write the per-contact table (CSV, indexed by contact)")
