@@ -19,6 +19,7 @@ pruning; ``contact_id`` maps model contacts to input rows.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +29,7 @@ from scipy.sparse.csgraph import connected_components
 
 from fneopt.errors import InfeasibleError, ModelError
 from fneopt.network import Network, PruneReport
+from fneopt.walls import WallLoad, check_wall_loads
 
 COMPONENTS_2D = ("xx", "yy", "xy")
 COMPONENTS_3D = ("xx", "yy", "zz", "xy", "xz", "yz")
@@ -84,7 +86,8 @@ class Residuals:
     Attributes
     ----------
     force_balance
-        max over free grains of |sum of forces + load|, divided by the force scale.
+        max over free grains of |sum of forces + load|, and over imposed wall loads of |sum of the
+        wall's normal forces - its load| (the balance of the wall), divided by the force scale.
     torque_balance
         max over free grains of |sum of torques| / (force scale x the grain's radius): the
         tangential-force imbalance the torque amounts to (0 when frictionless: no torque rows).
@@ -131,7 +134,8 @@ class ForceModel:
     """The force polytope of one network under one load, in scaled variables ``x = f / force_scale``.
 
     Feasible set: ``A_eq x = b_eq``, ``G x <= h``, ``lb <= x <= ub`` and, for 3D friction with
-    the exact cone, ``||x[soc_tangent[k]]|| <= mu x[soc_normal[k]]`` for every k.
+    the exact cone, ``||x[soc_tangent[k]]|| <= mu x[soc_normal[k]]`` for every k. ``wall_loads``
+    holds the imposed wall loads (name -> :class:`~fneopt.walls.WallLoad`, contacts resolved).
     """
 
     network: Network
@@ -155,6 +159,7 @@ class ForceModel:
     stress: np.ndarray | None
     dropped_rows: tuple[str, ...]
     imposed: dict[str, Any] = field(default_factory=dict)
+    wall_loads: dict[str, WallLoad] = field(default_factory=dict)
 
     # ---------------------------------------------------------------- layout
     @property
@@ -228,6 +233,11 @@ class ForceModel:
         np.add.at(total, net.j, f)
         np.add.at(total, net.i, -f)
         force_res = float(np.max(np.abs(total[free]), initial=0.0)) / self.force_scale
+        if self.wall_loads:
+            wall, col = _wall_columns(net, self.wall_loads)
+            on_wall = np.bincount(wall, weights=fn[col], minlength=len(self.wall_loads))
+            totals = np.array([w.total for w in self.wall_loads.values()])
+            force_res = max(force_res, float(np.max(np.abs(on_wall - totals))) / self.force_scale)
 
         torque_res = 0.0
         if self.frictional:
@@ -299,6 +309,7 @@ def build_model(
     cone: ConeApproximation | None = None,
     prune: bool = True,
     force_scale: float | None = None,
+    wall_loads: Mapping[str, Any] | None = None,
 ) -> ForceModel:
     """Build the force polytope of ``network``.
 
@@ -322,24 +333,41 @@ def build_model(
         Remove rattlers first (reported in ``prune_report``).
     force_scale
         Force unit of the scaled variables (``x = f / force_scale``); default: from the imposed
-        stress or loads. Needed by an open network with neither (measured forces against fixed
-        walls: the polytope is then a cone through zero), e.g. the mean measured normal force.
+        stress, loads or wall loads. Needed by an open network with none of them (measured forces
+        against fixed walls: the polytope is then a cone through zero), e.g. the mean measured
+        normal force.
+    wall_loads
+        Walls of fixed grains with an imposed total normal force: name -> :class:`~fneopt.walls.WallLoad`
+        or ``(grain ids, total)`` (total in force units; :func:`fneopt.walls.measured_wall_loads`
+        reads them off recorded forces). Each adds the row ``sum_c fn_c = total`` over the wall's
+        contacts with free grains, labelled ``wall load NAME`` (contacts pruned as rattlers drop
+        out of it). Without stress, grain loads or ``force_scale`` the force scale is the mean
+        wall load per wall contact.
 
     Raises
     ------
     ModelError
-        Bad options (mu < 0, a stress on an open network, friction in d > 3, nothing imposed).
+        Bad options (mu < 0, a stress on an open network, friction in d > 3, nothing imposed, a wall
+        load on a grain that is not fixed, on a wall without contacts, or not finite and >= 0).
     InfeasibleError
         A load no force network can balance, found while building (a loaded grain without
-        contacts, a cluster whose loads do not sum to zero, a stress component no contact carries).
+        contacts, a cluster whose loads do not sum to zero, a stress component no contact carries,
+        a non-zero wall load whose contacts were all pruned as rattlers).
     """
     mu_val = _check_mu(mu, network.dim)
     cone = cone or ConeApproximation()
     frictional = mu_val > 0
     net, report = network.prune_rattlers(frictional=frictional) if prune else (network, PruneReport((), (), 0))
     target = _target_stress(net, pressure, stress)
+    walls = check_wall_loads(network, wall_loads) if wall_loads is not None else {}
     if target is None and not np.any(net.load != 0) and force_scale is None:
-        raise ModelError("nothing is imposed: give a pressure or stress (periodic cell) or grain loads")
+        if not walls:
+            raise ModelError("nothing is imposed: give a pressure or stress (periodic cell), grain loads or wall loads")
+        total = sum(w.total for w in walls.values())
+        if not total > 0:
+            raise ModelError(f"the wall loads ({', '.join(walls)}) are all zero and nothing else is imposed: the only "
+                             "force network is zero (give force_scale to build it anyway)")
+        force_scale = total / sum(len(w.contacts or ()) for w in walls.values())
     if force_scale is not None and not (np.isfinite(force_scale) and force_scale > 0):
         raise ModelError(f"force_scale must be finite and > 0, got {force_scale!r}")
 
@@ -367,6 +395,11 @@ def build_model(
         rows.append(A_s)
         rhs.append(b_s)
         labels += lab_s
+    if walls:
+        A_w, b_w, lab_w = _wall_rows(net, walls, n_t, force_scale)
+        rows.append(A_w)
+        rhs.append(b_w)
+        labels += lab_w
     A_eq = sp.vstack(rows, format="csr") if rows else sp.csr_matrix((0, m * (1 + n_t)))
     b_eq = np.concatenate(rhs) if rhs else np.zeros(0)
     A_eq, b_eq, labels, zero_dropped = _drop_zero_rows(A_eq, b_eq, labels, net)
@@ -383,6 +416,8 @@ def build_model(
         imposed["stress"] = target.tolist()
     if np.any(net.load != 0):
         imposed["total_load"] = net.load[~net.fixed].sum(axis=0).tolist()
+    if walls:
+        imposed["wall_loads"] = {name: w.total for name, w in walls.items()}
     if frictional and net.dim == 3:
         imposed["cone"] = cone.kind if cone.kind == "exact" else f"{cone.kind}-{cone.facets}"
 
@@ -408,6 +443,7 @@ def build_model(
         stress=target,
         dropped_rows=tuple(dropped),
         imposed=imposed,
+        wall_loads=walls,
     )
 
 
@@ -566,6 +602,25 @@ def _stress_rows(net, tangents, n_t, target, force_scale, length_scale):
         labels.append(f"stress {AXES[a]}{AXES[b]}")
     A = sp.csr_matrix(np.array(rows).reshape(len(rows), m * (1 + n_t)))
     return A, np.array(rhs), labels
+
+
+def _wall_columns(net: Network, walls: dict[str, WallLoad]) -> tuple[np.ndarray, np.ndarray]:
+    """(wall index, model contact) of every contact of every wall that survived pruning."""
+    ids = np.concatenate([np.asarray(w.contacts or (), dtype=np.int64) for w in walls.values()])
+    wall = np.repeat(np.arange(len(walls)), [len(w.contacts or ()) for w in walls.values()])
+    order = np.argsort(net.contact_id, kind="stable")
+    sorted_ids = net.contact_id[order]
+    at = np.minimum(np.searchsorted(sorted_ids, ids), max(len(order) - 1, 0))
+    kept = (sorted_ids[at] == ids) if len(order) else np.zeros(ids.size, dtype=bool)
+    return wall[kept], order[at[kept]]
+
+
+def _wall_rows(net: Network, walls: dict[str, WallLoad], n_t: int, force_scale: float):
+    """One row per wall: the sum of the scaled normal forces of its (unpruned) contacts = total / force_scale."""
+    wall, col = _wall_columns(net, walls)
+    A = sp.csr_matrix((np.ones(wall.size), (wall, col)), shape=(len(walls), net.n_contacts * (1 + n_t)))
+    b = np.array([w.total for w in walls.values()]) / force_scale
+    return A, b, [f"wall load {name}" for name in walls]
 
 
 def _drop_zero_rows(A, b, labels, net):

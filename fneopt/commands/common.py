@@ -188,7 +188,8 @@ def stress_option(text: str | None, net: Network, mu: float | None = None) -> An
         if net.recorded_force is None:
             raise ModelError("--stress measured needs recorded contact forces (contacts.force) in the network file")
         if not net.periodic:
-            raise ModelError("--stress measured needs a periodic box")
+            hint = "; an open box packing loads its walls: --wall-load measured" if _walled(net) else ""
+            raise ModelError(f"--stress measured needs a periodic box{hint}")
         sigma = np.einsum("ma,mb->ab", net.recorded_force, net.branch) / net.volume
         return 0.5 * (sigma + sigma.T)
     try:
@@ -200,16 +201,62 @@ def stress_option(text: str | None, net: Network, mu: float | None = None) -> An
     return values
 
 
+def wall_load_option(text: str | None, net: Network) -> dict[str, Any] | None:
+    """--wall-load: ``measured`` (the total normal force on each wall side) or ``contacts`` (each wall contact).
+
+    The loads are the recorded normal forces of the contacts between fixed and free grains
+    (:func:`fneopt.walls.measured_wall_loads`, ``per="side"`` or ``per="contact"``).
+
+    Raises
+    ------
+    ModelError
+        A periodic network, no recorded forces, or no fixed grain touching a free grain.
+    """
+    if text is None:
+        return None
+    from fneopt.walls import measured_wall_loads
+
+    option = f"--wall-load {text}"
+    if net.periodic:
+        raise ModelError(f"{option} loads the walls of a box; this network is periodic (impose --pressure or --stress)")
+    if net.recorded_force is None:
+        raise ModelError(f"{option} needs recorded contact forces (contacts.force) in the network file")
+    if not _walled(net):
+        raise ModelError(f"{option} needs fixed grains (walls) in contact with free grains; this network has "
+                         f"{int(net.fixed.sum())} fixed grains and none touches a free grain")
+    return measured_wall_loads(net, per="side" if text == "measured" else "contact")
+
+
+def _walled(net: Network) -> bool:
+    """True when some fixed grain (a wall) touches a free grain."""
+    return bool(np.any(net.fixed[net.i] != net.fixed[net.j]))
+
+
 def model_from_args(args: argparse.Namespace, net: Network):
-    """Build the ForceModel from --mu, --pressure / --stress and --cone."""
+    """Build the ForceModel from --mu, --pressure / --stress, --wall-load and --cone."""
     from fneopt.model import build_model
 
     cone = check_cone(getattr(args, "cone", None), net, args.mu)
-    return build_model(net, mu=args.mu, pressure=args.pressure, stress=stress_option(args.stress, net, args.mu), cone=cone)
+    walls = wall_load_option(getattr(args, "wall_load", None), net)
+    if (walls is None and hasattr(args, "wall_load") and args.pressure is None and args.stress is None and not net.periodic
+            and not np.any(net.load != 0) and net.recorded_force is not None and _walled(net)):
+        raise ModelError("nothing is imposed on this box packing (no grain loads): give --wall-load measured (the "
+                         "recorded total normal force on each wall) or --wall-load contacts (on each wall contact)")
+    return build_model(net, mu=args.mu, pressure=args.pressure, stress=stress_option(args.stress, net, args.mu), cone=cone,
+                       wall_loads=walls)
 
 
-def add_model_options(p: argparse.ArgumentParser) -> None:
-    """The network argument and the model options every model-building command takes."""
+#: commands whose model is built by :func:`model_from_args`: only they take ``--wall-load``
+WALL_LOAD_COMMANDS: tuple[str, ...] = ("info", "bounds", "center", "sample", "export")
+
+
+def add_model_options(p: argparse.ArgumentParser, wall_load: bool | None = None) -> None:
+    """The network argument and the model options every model-building command takes.
+
+    ``wall_load``: add ``--wall-load``; ``None`` (default): for the commands of
+    :data:`WALL_LOAD_COMMANDS` (those building their model through :func:`model_from_args`, so
+    that no other command accepts an option it would ignore).
+    """
     p.add_argument("network", help="network file (.json) or folder / grains.csv of a CSV pair")
     p.add_argument("--mu", type=nonnegative_float, default=None,
                    help="Coulomb friction coefficient (absent: frictionless)")
@@ -218,6 +265,10 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--stress", default=None,
                    help="impose the stress: xx,yy,xy (2D) or xx,yy,zz,xy,xz,yz (3D), 'measured' (of the recorded "
                         "forces) or 'balanced' (of their nearest balanced network at --mu)")
+    if wall_load if wall_load is not None else p.prog.rpartition(" ")[2] in WALL_LOAD_COMMANDS:
+        p.add_argument("--wall-load", choices=("measured", "contacts"), default=None,
+                       help="open box packings: impose the recorded normal force on the walls (fixed grains), "
+                            "'measured' as the total on each wall side, 'contacts' on each wall contact")
     p.add_argument("--solver", type=solver_name, default="auto", help=f"one of {', '.join(SOLVER_NAMES)}")
     p.add_argument("--cone", type=parse_cone, default=None,
                    help="3D friction only: exact (default), inscribed-K or circumscribed-K (K >= 3 facets)")

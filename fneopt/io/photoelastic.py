@@ -43,7 +43,8 @@ is that side's wall; an id used all around the box (one id for every wall, as ma
 write) gives each contact the side nearest to its disk (a disk with two contacts of that id, in a
 corner, gets its nearest side and then the next). The boundary flags are not used for the side (their meaning varies
 between experiments). The metadata lists the walls found (``walls_found``: side, contacts, total
-normal force). ``walls="drop"`` removes the wall contacts and
+normal force) and the side of every wall grain (``wall_side``, in wall-grain order; the wall
+grains follow the ``disks`` disks). ``walls="drop"`` removes the wall contacts and
 releases the balance of the boundary disks (``boundary`` flag non-zero, or touching a wall): they
 become fixed grains.
 
@@ -480,6 +481,8 @@ def read_photoelastic(
         walls_found.append({"wall_id": -1 - (code - n_disks) // 4, "side": side_names[(code - n_disks) % 4],
                             "contacts": int(here.sum()),
                             "normal_force": float(np.einsum("md,md->", force[here], normal[here]))})
+    # the side of every wall grain (grain n_disks + k is the k-th wall contact), for fneopt.walls
+    wall_side = [side_names[(code - n_disks) % 4] for code in cj[wall].tolist()] if walls == "fixed" else []
     fixed = np.zeros(n_disks, dtype=bool)
     position, radius = pos, rad
     branch = None
@@ -504,6 +507,7 @@ def read_photoelastic(
     meta: dict[str, Any] = {
         "layout": layout, "frame": cframe, "pixel_size": pixel_size, "walls": walls, "force_on": force_on,
         "tangent_sign": tangent_sign, "disks": n_disks, "wall_contacts": int(wall.sum()), "walls_found": walls_found,
+        "wall_side": wall_side,
         "particle_ids": ids.tolist(), "boundary": np.flatnonzero(boundary).tolist(),
         "contact_rows": first.tolist(), "measurements": counts_arr.tolist(), "pair_scatter": scatter_arr.tolist(),
         "particles_file": Path(str(particles)).name, "contacts_file": Path(str(contacts)).name,

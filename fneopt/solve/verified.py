@@ -66,6 +66,8 @@ def describe_imposed(model: ForceModel) -> str:
         parts.append(f"stress {np.round(np.asarray(imp['stress']), 12).tolist()}")
     if "total_load" in imp:
         parts.append(f"grain loads (net {np.round(np.asarray(imp['total_load']), 12).tolist()})")
+    if "wall_loads" in imp:
+        parts.append(f"wall loads {imp['wall_loads']}")
     if hasattr(model, "network"):
         parts.append(f"mu = {model.mu:g}" if model.frictional else "frictionless")
     return "no force network balances " + ", ".join(parts) if parts else "the constraints have no common point"
