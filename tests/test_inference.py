@@ -161,8 +161,8 @@ def test_osqp_without_its_polish_is_rescued_by_the_active_set_polish(jammed_trut
 
     original = inference.solve_osqp
 
-    def loose(problem, tol):  # a loose solve whose own polish failed
-        fit = original(problem, 1e-3)
+    def loose(problem, tol, max_iter):  # a loose solve whose own polish failed
+        fit = original(problem, 1e-3, max_iter)
         return dataclasses.replace(fit, polished="none")
 
     monkeypatch.setattr(inference, "solve_osqp", loose)

@@ -286,35 +286,48 @@ def infer_forces(
     if model.has_cones and solver == "osqp":
         raise ModelError("OSQP takes linear constraints only: 3D friction needs --solver clarabel")
     problem = _problem(fitted, model, S, s, measured, sigma_balance)
-    fit = solve_osqp(problem, tolerance or 1e-7) if solver == "osqp" else solve_clarabel(problem, tolerance or 1e-10)
-    if fit.status is Status.INFEASIBLE:
-        raise InfeasibleError(f"{network.source}: no network on these contacts balances the loads (gravity or grain "
-                              f"loads) with fn >= 0 and Coulomb ({fit.backend}: {fit.raw}); try --sigma-balance")
-    if fit.status is not Status.OPTIMAL:
-        raise SolverError(fit.backend, fit.status.value, f"{fit.raw} (force inference on {network.source})")
-    x, polished = _polished(problem, fit)
-    worst = problem.violation(x)
-    if worst > BALANCE_TOL and fit.backend == "osqp":
-        # OSQP's point and both polishes missed (seen on a box with 12 of 98 contacts unlisted, 5e-9 <fn>):
-        # the interior point with the active-set polish is the accurate path
-        first = fit
-        fit = solve_clarabel(problem, 1e-10)
-        if fit.status is not Status.OPTIMAL:
-            raise SolverError(fit.backend, fit.status.value, f"{fit.raw} (force inference on {network.source}, "
-                                                             f"after osqp {first.raw} missed by {worst:.2e} <fn>)")
-        x, polished = _polished(problem, fit)
-        fit = dataclasses.replace(fit, backend="clarabel", raw=f"{fit.raw} (after osqp {first.raw})",
-                                  iterations=first.iterations + fit.iterations, seconds=first.seconds + fit.seconds)
-        worst = problem.violation(x)
-    if worst > BALANCE_TOL:
-        raise VerificationError(f"{fit.backend}: the inferred network violates balance or a constraint by "
-                                f"{worst:.2e} <fn> (tolerance {BALANCE_TOL:g})")
+    fit, x, polished = _solve(problem, solver, tolerance, network.source)
     target = None
     if stress == "measured":
         target = model.stress if network.periodic else love_weber_stress(network, network.recorded_force)
     options = {"sigma_balance": None if sigma_balance is None else float(sigma_balance),
                "gravity": None if gravity is None else float(gravity)}
     return build_result(fitted, problem, S, x, measured, fit, polished, stress, target, love_weber_stress, options)
+
+
+#: OSQP iterations before the fit goes to Clarabel: OSQP needed 96,000 (15 s) on a 535-disk frame with
+#: 257 candidate contacts, where Clarabel took 17 iterations (0.09 s)
+OSQP_MAX_ITER = 10000
+
+
+def _solve(problem: FitProblem, solver: str, tolerance: float | None, source: str) -> tuple[Any, np.ndarray, str]:
+    """The verified optimum: the solver's point or its polish; OSQP that stalls or misses goes to Clarabel."""
+    fit = solve_osqp(problem, tolerance or 1e-7, OSQP_MAX_ITER) if solver == "osqp" else \
+        solve_clarabel(problem, tolerance or 1e-10)
+    if fit.status is Status.INFEASIBLE:
+        raise InfeasibleError(f"{source}: no network on these contacts balances the loads (gravity or grain "
+                              f"loads) with fn >= 0 and Coulomb ({fit.backend}: {fit.raw}); try --sigma-balance")
+    stalled = fit.backend == "osqp" and fit.status in (Status.ITERATION_LIMIT, Status.INACCURATE)
+    if fit.status is not Status.OPTIMAL and not stalled:
+        raise SolverError(fit.backend, fit.status.value, f"{fit.raw} (force inference on {source})")
+    x, polished = _polished(problem, fit) if not stalled else (fit.x, "none")
+    worst = problem.violation(x) if not stalled else float("inf")
+    if worst > BALANCE_TOL and fit.backend == "osqp":
+        # OSQP stalled, or its point and both polishes missed (seen on a box with 12 of 98 contacts unlisted,
+        # 5e-9 <fn>): the interior point with the active-set polish is the accurate path
+        first = fit
+        fit = solve_clarabel(problem, 1e-10)
+        if fit.status is not Status.OPTIMAL:
+            raise SolverError(fit.backend, fit.status.value, f"{fit.raw} (force inference on {source}, "
+                                                             f"after osqp {first.raw})")
+        x, polished = _polished(problem, fit)
+        fit = dataclasses.replace(fit, raw=f"{fit.raw} (after osqp {first.raw})",
+                                  iterations=first.iterations + fit.iterations, seconds=first.seconds + fit.seconds)
+        worst = problem.violation(x)
+    if worst > BALANCE_TOL:
+        raise VerificationError(f"{fit.backend}: the inferred network violates balance or a constraint by "
+                                f"{worst:.2e} <fn> (tolerance {BALANCE_TOL:g})")
+    return fit, x, polished
 
 
 def _require_balanceable(net: Network, model: ForceModel, mu: float | None, stress: str, n_new: int,

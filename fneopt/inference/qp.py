@@ -125,7 +125,7 @@ class Fit:
     polished: str
 
 
-def solve_osqp(problem: FitProblem, tol: float) -> Fit:
+def solve_osqp(problem: FitProblem, tol: float, max_iter: int = 200000) -> Fit:
     """OSQP with its own polish (the fast path; linear constraints only)."""
     import osqp
 
@@ -140,7 +140,7 @@ def solve_osqp(problem: FitProblem, tol: float) -> Fit:
     hi = np.concatenate([problem.b, problem.model.h, problem.ub])
     solver = osqp.OSQP()
     solver.setup(P, q, A, lo, hi, verbose=False, eps_abs=tol, eps_rel=tol, polishing=True, polish_refine_iter=10,
-                 max_iter=200000, eps_prim_inf=1e-12, eps_dual_inf=1e-12)
+                 max_iter=max_iter, eps_prim_inf=1e-12, eps_dual_inf=1e-12)
     start = time.perf_counter()
     res = solver.solve(raise_error=False)
     seconds = time.perf_counter() - start
