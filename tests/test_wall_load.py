@@ -313,3 +313,34 @@ def test_wall_load_is_parsed_strictly(box_file, capsys, argv):
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert err.startswith("fneopt: error:") and len(err.strip().splitlines()) == 1
+
+
+def test_wall_virial_row_bounds_every_contact_of_a_loaded_box():
+    """With every wall loaded, the force rows weighted by position plus the wall rows give a row whose
+    terms are all >= a~_c fn_c with a~_c > 0: a finite box U_c = W / a~_c, which must hold the exact maxima."""
+    from fneopt.center import chebyshev_center
+    from fneopt.solve.duality import variable_box
+
+    net = _jittered_box()
+    walls = np.flatnonzero(net.fixed)
+    mu = 0.5
+    centre = chebyshev_center(build_model(net, mu=mu, wall_loads={"all": (walls, 20.0)}))
+    f = centre.fn[:, None] * net.normal + centre.ft.reshape(-1)[:, None] * net.tangent_basis()[:, 0, :]
+    truth = Network.from_arrays(net.position, net.radius, net.i, net.j, fixed=net.fixed, recorded_force=f)
+    model = build_model(truth, mu=mu, wall_loads=measured_wall_loads(truth))
+    box = variable_box(model)
+    assert box.source == "wall virial row" and box.finite and (box.effective > 0).all()
+    exact = bounds(model, exact=True, workers=1)
+    n_max = exact.table.xs("n", level="component")["max"].to_numpy() / model.force_scale
+    assert (box.fn_max >= n_max * (1 - 1e-9)).all()
+    # the terms of the combined row at the truth add up to its right-hand side (it is a combination of equalities)
+    x = model.scaled(centre.fn, centre.ft.reshape(-1)[:, None])
+    assert box.trace_row @ x == pytest.approx(box.trace_rhs, rel=1e-9)
+
+
+def test_a_box_with_an_unloaded_wall_gets_no_virial_box(box):
+    from fneopt.solve.duality import variable_box
+
+    loads = measured_wall_loads(box)
+    model = build_model(box, wall_loads={k: loads[k] for k in ("left", "right")})
+    assert not variable_box(model).finite and "a support without an imposed load" in variable_box(model).source

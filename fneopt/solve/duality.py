@@ -20,7 +20,9 @@ For ``max c^T x`` over the force polytope of a :class:`~fneopt.model.ForceModel`
   ``t`` times it to ``y`` lowers every per-contact violation ``-r_n + h(-r_t)`` by at least
   ``t a~_c`` (``a~_c = a_n - h(-a_t)``) at the price ``t W``; the smallest ``t`` that clears all of
   them turns the sum of corrections into ``W max_c(violation_c / a~_c)`` (a max instead of a
-  sum: the optimum over ``t``, since ``U_c = W / a~_c``).
+  sum: the optimum over ``t``, since ``U_c = W / a~_c``). A box packing whose walls all carry an
+  imposed load (``wall load`` rows) has the same kind of row: its virial, the force balance rows
+  weighted by grain position plus each wall's load row (:func:`variable_box`).
 
 The other end of an interval, a feasible point, needs an interior point: :mod:`fneopt.sweep.repair`.
 Computed in float64, "certified" means up to rounding (about 1e-13 relative here); contacts without a
@@ -131,7 +133,8 @@ def section_radius(model: ForceModel) -> float:
 
 
 def variable_box(model: ForceModel) -> VariableBox:
-    """Finite bounds on every scaled variable, from the stress-trace row of a periodic cell.
+    """Finite bounds on every scaled variable, from the stress-trace row of a periodic cell
+    or the virial row of a box loaded through its walls.
 
     With imposed stress the diagonal stress rows sum to ``sum_c (a_n,c fn_c + a_t,c . ft_c) = W``
     (``a_n = r_c . n_c / length_scale``, ``W = V tr(sigma) / (force_scale length_scale)``). Since
@@ -150,12 +153,16 @@ def variable_box(model: ForceModel) -> VariableBox:
     rho = section_radius(model)
     diag = [k for k, lab in enumerate(model.eq_labels) if _is_diagonal_stress(lab)]
     inf = np.full(m, np.inf)
-    if model.stress is None or not diag:
+    walls = [k for k, lab in enumerate(model.eq_labels) if lab.startswith("wall load ")]
+    if model.stress is None and walls:
+        weights, source = _wall_virial_weights(model, walls), "wall virial row"
+    elif model.stress is None or not diag:
         why = ("none: open boundaries, loaded through grain loads; no equality row bounds the forces"
                if model.stress is None else "none: no diagonal stress row survived")
         return _box(model, inf, rho, None, None, 0.0, None, why)
-    weights = np.zeros(model.A_eq.shape[0])
-    weights[diag] = 1.0
+    else:
+        weights, source = np.zeros(model.A_eq.shape[0]), "stress trace row"
+        weights[diag] = 1.0
     row = np.asarray(model.A_eq.T @ weights).ravel()
     rhs = float(weights @ model.b_eq)
     a_t = row[m:].reshape(model.n_tangential, m) if model.n_tangential else np.zeros((0, m))
@@ -164,9 +171,41 @@ def variable_box(model: ForceModel) -> VariableBox:
     if bad.size:
         ids = model.network.contact_id[bad[:5]].tolist()
         why = (f"none: {bad.size} contacts (ids {ids}...) have a~_c <= 0 (normal far from the branch vector at this "
-               "mu), so the trace row bounds no contact")
+               f"mu, or a support without an imposed load), so the {source} bounds no contact")
         return _box(model, inf, rho, weights, row, rhs, eff, why)
-    return _box(model, max(rhs, 0.0) / eff, rho, weights, row, rhs, eff, "stress trace row")
+    return _box(model, max(rhs, 0.0) / eff, rho, weights, row, rhs, eff, source)
+
+
+def _wall_virial_weights(model: ForceModel, walls: list[int]) -> np.ndarray:
+    """Row weights whose combination is the virial of a box loaded through its walls.
+
+    Weighting the force balance row of free grain g along axis a by ``(x_g - x_0)_a`` (``x_0`` the
+    centroid of the free grains, lengths in ``length_scale``) gives ``f_c . r_c`` for a contact
+    between free grains (``a_n = n . r > 0``) and ``-f_c . (x_i - x_0)`` for a contact of free grain i
+    with a support, which can be negative. Adding ``v_w`` times the load row of wall w
+    (``sum fn = W_w`` over its contacts) with ``v_w = 1 + max over its contacts of
+    ((x_i - x_0) . n + h(t-part))`` makes every wall contact's weight at least 1. Whether every
+    ``a~_c`` is then positive (a box) is checked by the caller from the combined row itself.
+    """
+    net = model.network
+    m = model.n_contacts
+    weights = np.zeros(model.A_eq.shape[0])
+    index = {int(g): k for k, g in enumerate(net.grain_id)}
+    free = ~net.fixed
+    origin = net.position[free].mean(axis=0) if free.any() else np.zeros(net.dim)
+    for k, lab in enumerate(model.eq_labels):
+        parts = lab.split()
+        if lab.startswith("force balance grain ") and len(parts) == 5 and parts[4] in "xyz":
+            g = index[int(parts[3])]
+            weights[k] = (net.position[g, "xyz".index(parts[4])] - origin["xyz".index(parts[4])]) / model.length_scale
+    row = np.asarray(model.A_eq.T @ weights).ravel()
+    a_t = row[m:].reshape(model.n_tangential, m) if model.n_tangential else np.zeros((0, m))
+    eff = row[:m] - section_support(model, -a_t)
+    for k in walls:
+        contacts = model.A_eq[k].indices[model.A_eq[k].indices < m]
+        if contacts.size:
+            weights[k] = 1.0 + max(0.0, float(np.max(-eff[contacts])))
+    return weights
 
 
 def _is_diagonal_stress(label: str) -> bool:

@@ -1,0 +1,66 @@
+"""The photoelastic workflow as a user runs it, on a frame laid out as real ones are: wall time per command.
+
+The frame (``tests/photoelastic_files.py``): ``--n`` jammed bidisperse disks in a square box,
+written as a real square-box frame is (one wall id for all four walls, boundary flags -2..2, each
+contact listed from both disks with disagreeing values, fitted positions and radii, weak contacts
+missed: as in real frames, exact balance on the listed contacts admits only the zero network).
+Every command runs as a separate ``fneopt`` process (start-up, reading and writing included),
+in this order: import, check, infer (exact: refused, exit 3), infer --sigma-balance, infer
+--candidates, info / center / bounds --sample on the candidates' network with its wall loads.
+
+Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/photoelastic_frame.py [--n 535] [--seed 0] [--sample 8]``.
+Times are wall seconds of this run (the machine's load shows in them); the last column is the exit status.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from photoelastic_files import jammed_box, write_real_like_frame  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=535, help="disks")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--sample", type=int, default=8, help="contacts bounded by the last command")
+    parser.add_argument("--mu", default="0.3")
+    args = parser.parse_args()
+    folder = Path(tempfile.mkdtemp(prefix="fneopt-frame-"))
+    start = time.perf_counter()
+    pos, rad, pairs, forces, _ = jammed_box(args.n, seed=args.seed)
+    write_real_like_frame(folder, pos, rad, pairs, forces, seed=args.seed)
+    print(f"frame: {args.n} disks, written in {time.perf_counter() - start:.1f} s to {folder}")
+    fneopt = shutil.which("fneopt") or str(Path(sys.executable).with_name("fneopt"))
+    mu = ["--mu", args.mu]
+    commands = [
+        ["import", "photoelastic", "--particles", "particles.csv", "--contacts", "contacts.csv", *mu, "--out",
+         "net.json"],
+        ["check", "net.json", *mu],
+        ["infer", "net.json", "--sigma-n", "20%"],
+        ["infer", "net.json", "--sigma-n", "20%", "--sigma-balance", "20%", "--out", "soft.json"],
+        ["infer", "net.json", "--sigma-n", "20%", "--candidates", "0.3", "--out", "balanced.json"],
+        ["info", "balanced.json", *mu, "--wall-load", "measured"],
+        ["center", "balanced.json", *mu, "--wall-load", "measured"],
+        ["bounds", "balanced.json", *mu, "--wall-load", "measured", "--sample", str(args.sample), "--seed", "1"],
+    ]
+    print(f"{'seconds':>8}  {'exit':>4}  command / last line of its output")
+    for argv in commands:
+        t0 = time.perf_counter()
+        run = subprocess.run([fneopt, *argv], cwd=folder, capture_output=True, text=True)
+        seconds = time.perf_counter() - t0
+        lines = (run.stdout + run.stderr).strip().splitlines()
+        print(f"{seconds:8.2f}  {run.returncode:4d}  fneopt {' '.join(argv)}\n{'':16}{lines[-1] if lines else ''}")
+    shutil.rmtree(folder)
+
+
+if __name__ == "__main__":
+    main()
