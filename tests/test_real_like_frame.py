@@ -89,7 +89,7 @@ def test_remedies_give_a_network_that_carries_force(frame, capsys, remedy):
 
 def test_bounds_of_the_inferred_box_with_its_wall_loads(frame, capsys):
     """The candidates' network balances exactly: its ensemble with the inferred wall loads is bounded,
-    and every sampled interval holds the inferred network (a member of it)."""
+    certified, and every sampled interval holds the inferred network (a member of it)."""
     folder, path = frame
     out = folder / "balanced.json"
     assert main(["infer", str(path), "--sigma-n", "20%", "--candidates", "0.3", "--out", str(out)]) == 0
@@ -97,9 +97,8 @@ def test_bounds_of_the_inferred_box_with_its_wall_loads(frame, capsys):
     table_path = folder / "bounds.csv"
     code, doc = _json(capsys, ["bounds", str(out), "--mu", MU, "--wall-load", "measured", "--sample", "4", "--seed",
                                "1", "--out", str(table_path)])
-    assert code == 0 and doc["status"] in ("certified", "uncertified")
-    if doc["status"] == "uncertified":
-        assert doc["uncertified"] > 0 and "wider than" in doc["message"]
+    # every wall carries a load: the box's virial row bounds every contact, and the bounds are certified
+    assert code == 0 and doc["status"] == "certified" and doc["box"] == "wall virial row"
     import pandas as pd
 
     net = load_network(out)
