@@ -21,7 +21,9 @@ objectives of the contacts it bounded, in <f>, beside its certified width.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bounds.py --cases jam1500 --sample 8``; cases
 ``jamN`` (2D frictionless jammed), ``jamfN`` (2D, mu = 0.5), ``triL``, ``lmp3d500`` (the 3D
-frictional LAMMPS packing in data/, mu = 0.5, its measured stress). ``--dask-scaling K``: the
+frictional LAMMPS packing in data/, mu = 0.5, its measured stress), ``lmp2d1000`` (the eta-vs-mu
+study's 2D LAMMPS packing, N = 1000, mu = 0.3). ``--formulations auto,standard``: the sweep with
+each Clarabel formulation of 2D friction (split p, q >= 0 or fn, ft with Coulomb rows), same run. ``--dask-scaling K``: the
 sweep of K contacts on a LocalCluster with 1 and with 2 workers. Machines here are noisy: compare
 ratios from the same run only.
 """
@@ -48,19 +50,26 @@ BOUNDED = ("certified", "uncertified")
 
 
 def make_case(name: str) -> ForceModel:
-    """jamN, jamfN (mu = 0.5), triL, lmp3d500 (3D LAMMPS packing, mu = 0.5, measured stress)."""
+    """jamN, jamfN (mu = 0.5), triL, lmp3d500 (3D LAMMPS packing, mu = 0.5, measured stress),
+    lmp2d1000 (2D LAMMPS packing, N = 1000, mu = 0.3, balanced stress; from studies/results/eta_vs_mu)."""
     if name == "lmp3d500":
         net = load_network(DATA / "lammps_3d_n500_mu0.5.json")
         f, r = net.recorded_force, net.branch
         sigma = np.einsum("ma,mb->ab", f, r) / net.volume
         return build_model(net, mu=0.5, stress=0.5 * (sigma + sigma.T))
+    if name == "lmp2d1000":  # the eta-vs-mu study's LAMMPS packing at mu = 0.3, under its balanced stress
+        from fneopt.check import balanced_stress
+
+        net = load_network(Path(__file__).resolve().parent.parent / "studies" / "results" / "eta_vs_mu" / "packings"
+                           / "d2-n1000-p0.04-mu0.3-s1.json")
+        return build_model(net, mu=0.3, stress=balanced_stress(net, mu=0.3))
     if name.startswith("tri"):
         return build_model(triangular(int(name[3:])))
     if name.startswith("jamf"):
         return build_model(jammed(int(name[4:]), 2, pressure=1e-2, seed=1), mu=0.5)
     if name.startswith("jam"):
         return build_model(jammed(int(name[3:]), 2, pressure=1e-2, seed=1))
-    raise SystemExit(f"unknown case {name!r}: use triL, jamN, jamfN or lmp3d500")
+    raise SystemExit(f"unknown case {name!r}: use triL, jamN, jamfN, lmp3d500 or lmp2d1000")
 
 
 def naive_cvxpy(model: ForceModel, tasks) -> float:
@@ -117,10 +126,11 @@ def fastest_cold(model: ForceModel, tasks) -> tuple[float, str]:
     return best
 
 
-def run_engine(model, exact: bool, k: int, seed: int, components):
+def run_engine(model, exact: bool, k: int, seed: int, components, formulation: str = "auto"):
     """fneopt.bounds (certified to 1e-6 <f>, or vertex-exact) on every contact or k random ones; extrapolated."""
     sample = dict(sample=k, seed=seed) if k else {}
-    result = bounds(model, error=1e-6, exact=exact, components=components, **sample)
+    result = bounds(model, error=1e-6, exact=exact, components=components,
+                    options=SolverOptions(formulation=formulation), **sample)
     factor = model.n_contacts / k if k else 1.0
     return result, result.seconds * factor, result.total_solves * factor
 
@@ -142,7 +152,7 @@ def vertex_error(model, result, rng, n: int) -> float:
 
 
 def run_case(name: str, sample: int, engine_sample: int, exact_sample: int, rng, cores: int, components,
-             skip_exact: bool) -> None:
+             skip_exact: bool, formulations: tuple[str, ...] = ("auto",)) -> None:
     model = make_case(name)
     cols = np.concatenate([model.columns(c) for c in (components or model.component_names)])
     n_lps = 2 * len(cols)
@@ -159,7 +169,13 @@ def run_case(name: str, sample: int, engine_sample: int, exact_sample: int, rng,
     t_cold, cold_name = fastest_cold(model, tasks[:3])
     print(f"   fastest cold single solve: {t_cold:.3f} s ({cold_name})", flush=True)
 
-    engine, t_e, lps_e = run_engine(model, False, engine_sample, 1, components)
+    for formulation in formulations[1:]:  # the others first: the table below is the first one's
+        other, t_o, lps_o = run_engine(model, False, engine_sample, 1, components, formulation)
+        print(f"   fneopt --error 1e-6, {formulation} formulation: {t_o:9.1f} s  [{lps_o:.0f} LPs; status "
+              f"{other.status}, certified width <= {other.worst_width / other.mean_force:.1e} <f>]", flush=True)
+    engine, t_e, lps_e = run_engine(model, False, engine_sample, 1, components, formulations[0])
+    if len(formulations) > 1:
+        print(f"   fneopt --error 1e-6, {formulations[0]} formulation: {t_e:9.1f} s", flush=True)
     limit = lps_e * t_cold / cores
     note = f" (on {engine_sample} contacts, x{model.n_contacts / engine_sample:.1f})" if engine_sample else ""
     err = vertex_error(model, engine, rng, 6)
@@ -196,7 +212,8 @@ def dask_scaling(name: str, k: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--cases", default="tri10,jam300,jamf80", help="comma-separated: triL, jamN, jamfN, lmp3d500")
+    parser.add_argument("--cases", default="tri10,jam300,jamf80",
+                        help="comma-separated: triL, jamN, jamfN, lmp3d500, lmp2d1000")
     parser.add_argument("--sample", type=int, default=8, help="contacts whose two LPs each baseline times")
     parser.add_argument("--engine-sample", type=int, default=0, help="fneopt on K random contacts (0: all)")
     parser.add_argument("--exact-sample", type=int, default=0, help="--exact on K random contacts (0: as --engine-sample)")
@@ -205,12 +222,14 @@ def main() -> None:
     parser.add_argument("--skip-exact", action="store_true")
     parser.add_argument("--dask-scaling", type=int, default=0, help="also time a LocalCluster with 1 and 2 workers")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--formulations", default="auto",
+                        help="Clarabel formulations of 2D friction to time, the first in the table: auto, standard, split")
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     components = tuple(args.components.split(",")) if args.components else None
     for name in args.cases.split(","):
         run_case(name.strip(), args.sample, args.engine_sample, args.exact_sample, rng, args.cores, components,
-                 args.skip_exact)
+                 args.skip_exact, tuple(args.formulations.split(",")))
         if args.dask_scaling:
             dask_scaling(name.strip(), args.dask_scaling)
 

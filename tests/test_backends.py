@@ -143,3 +143,37 @@ def test_an_optimal_point_its_duals_do_not_prove_is_refused():
     assert verify_outcome(model, outcome, c1, "highs", gap_tolerance=1e-8).gap <= 1e-9
     with pytest.raises(VerificationError, match="multipliers do not prove it"):
         verify_outcome(model, outcome, c2, "highs", gap_tolerance=1e-8)
+
+
+@pytest.mark.parametrize("mu", [1e-3, 0.5, 5.0])
+def test_clarabel_split_formulation_gives_the_standard_optimum_and_certificate(mu):
+    """2D friction solved in p, q = (fn +- ft / mu) / 2 >= 0: the same optimum as in fn, ft with the Coulomb
+    rows, a point that verifies, and multipliers (mapped back) whose weak-duality bound is as tight."""
+    from fneopt.scenes.jammed import jammed
+    from fneopt.solve import SolverOptions
+    from fneopt.solve.duality import upper_bound
+
+    model = build_model(jammed(80, 2, pressure=1e-2, seed=3), mu=mu)
+    for component in (5, model.n_contacts + 7):  # a normal and a tangential force
+        c = np.zeros(model.n_vars)
+        c[component] = -1.0
+        best = -get_backend("highs").open(model).minimize(c).objective
+        for form in ("standard", "split"):
+            out = get_backend("clarabel").open(model, SolverOptions(tolerance=1e-10, formulation=form)).minimize(c)
+            assert out.status is Status.OPTIMAL and model.verify(out.x).max < 1e-8
+            assert -out.objective == pytest.approx(best, abs=1e-7 * max(1.0, abs(best)))
+            bound = upper_bound(model, -c, out.dual_eq, out.dual_ineq)
+            assert best - 1e-12 <= bound <= best + 1e-6
+    assert clarabel_backend.split_map(model) is not None
+
+
+def test_split_formulation_is_refused_where_it_does_not_apply():
+    from fneopt.solve import SolverOptions
+
+    frictionless = build_model(triangular(4))
+    assert clarabel_backend.split_map(frictionless) is None
+    with pytest.raises(ModelError, match="formulation 'split' needs a 2D model with friction"):
+        get_backend("clarabel").open(frictionless, SolverOptions(formulation="split"))
+    with pytest.raises(ModelError, match="formulation must be"):
+        get_backend("clarabel").open(frictionless, SolverOptions(formulation="pq"))
+    assert clarabel_backend.split_map(build_model(fcc(2), mu=0.5)) is None  # 3D cones

@@ -54,7 +54,7 @@ import scipy.sparse as sp
 
 from fneopt.errors import InfeasibleError, ModelError, SolverError, VerificationError
 from fneopt.inference.candidates import with_candidates
-from fneopt.inference.qp import FitProblem, fit_problem, polish, solve_clarabel, solve_osqp
+from fneopt.inference.qp import Fit, FitProblem, fit_problem, polish, solve_clarabel, solve_osqp
 from fneopt.inference.result import InferenceResult, Measured, build_result
 from fneopt.model import ForceModel, build_model, stress_pairs
 from fneopt.network import Network
@@ -300,7 +300,7 @@ def infer_forces(
 OSQP_MAX_ITER = 10000
 
 
-def _solve(problem: FitProblem, solver: str, tolerance: float | None, source: str) -> tuple[Any, np.ndarray, str]:
+def _solve(problem: FitProblem, solver: str, tolerance: float | None, source: str) -> tuple[Fit, np.ndarray, str]:
     """The verified optimum: the solver's point or its polish; OSQP that stalls or misses goes to Clarabel."""
     fit = solve_osqp(problem, tolerance or 1e-7, OSQP_MAX_ITER) if solver == "osqp" else \
         solve_clarabel(problem, tolerance or 1e-10)
@@ -366,7 +366,7 @@ def _problem(net: Network, model: ForceModel, S: sp.csr_matrix, s: np.ndarray, m
     return fit_problem(model, weights, target, S, s, soft_weight)
 
 
-def _polished(problem: FitProblem, fit: Any) -> tuple[np.ndarray, str]:
+def _polished(problem: FitProblem, fit: Fit) -> tuple[np.ndarray, str]:
     """The solver's point, or its active-set polish when that is verified and not worse."""
     x, polished = fit.x, fit.polished
     if polished == "osqp" and problem.violation(x) <= BALANCE_TOL:

@@ -35,6 +35,12 @@ class SolverOptions:
         (primal when the model has no inequality rows, i.e. frictionless; dual otherwise).
         Neither wins everywhere: primal was 1.4x faster on 2D frictionless packings, dual 3x
         faster on 3D pyramid LPs (measured here).
+    formulation
+        Clarabel only, 2D friction: ``split`` solves in the variables ``p, q = (fn +- ft / mu) / 2``
+        (``p, q >= 0`` replace ``fn >= 0`` and both Coulomb rows: a smaller KKT system), ``standard``
+        in ``fn, ft`` with the Coulomb rows; ``auto`` is ``split`` for 2D friction. Points and
+        multipliers come back in ``fn, ft`` either way. Measured here on a LAMMPS 2D packing
+        (N = 1000, mu = 0.3, 1408 contacts): 0.088 s against 0.136 s per LP, same maxima to 1e-6.
     lp_method
         HiGHS only: ``simplex`` (re-solves hot-started from the last basis) or ``ipm`` (every
         solve cold, interior point followed by crossover to an optimal vertex and basis, so
@@ -49,6 +55,7 @@ class SolverOptions:
     max_iter: int = 0
     simplex: str = "auto"
     lp_method: str = "simplex"
+    formulation: str = "auto"
 
 
 @dataclass(frozen=True)

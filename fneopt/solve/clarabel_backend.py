@@ -8,7 +8,8 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from fneopt.model import ForceModel
+from fneopt.errors import ModelError
+from fneopt.model import ForceModel, coulomb_row_scale
 from fneopt.solve.base import Backend, Outcome, Session, SolverOptions
 from fneopt.solve.status import Status, translate
 
@@ -57,6 +58,32 @@ def conic_form(model: ForceModel) -> tuple[sp.csc_matrix, np.ndarray, list[tuple
     return sp.vstack(blocks, format="csc"), np.concatenate(rhs), cones
 
 
+def split_map(model: ForceModel) -> sp.csr_matrix | None:
+    """``T`` with ``x = T y`` from the split variables ``y = (p, q) >= 0`` of 2D friction, or None.
+
+    ``fn = a (p + q)``, ``ft = a mu (p - q)`` with ``a = 1 / max(1, mu)`` (so that ``p, q`` are of
+    the order of the forces whatever mu): ``p, q >= 0`` is ``fn >= 0`` with both Coulomb rows
+    ``|ft| <= mu fn``. None when the model is not a 2D linear-friction LP in that form.
+    """
+    if not isinstance(model, ForceModel):  # a ConicProblem (fneopt.polytope) has no contacts to split
+        return None
+    m = model.n_contacts
+    if model.has_cones or model.n_tangential != 1 or not model.mu > 0 or model.G.shape[0] != 2 * m:
+        return None
+    if not (np.all(model.lb[:m] == 0) and np.all(np.isneginf(model.lb[m:])) and np.all(np.isposinf(model.ub))):
+        return None
+    a = 1.0 / max(1.0, model.mu)
+    eye = sp.identity(m, format="csr")
+    return sp.bmat([[a * eye, a * eye], [a * model.mu * eye, -a * model.mu * eye]], format="csr")
+
+
+def _split_form(model: ForceModel, T: sp.csr_matrix) -> tuple[sp.csc_matrix, np.ndarray, list[tuple[str, int]]]:
+    """The conic form of the model in the split variables: ``A_eq T y = b``, ``y >= 0``."""
+    n = T.shape[1]
+    A = sp.vstack([model.A_eq @ T, -sp.identity(n, format="csr")], format="csc")
+    return A, np.concatenate([model.b_eq, np.zeros(n)]), [("zero", model.A_eq.shape[0]), ("nonneg", n)]
+
+
 #: static KKT regularisation of the retry after a NumericalError / AlmostSolved (Clarabel's default is 1e-8).
 #: 2D friction at mu = 1e6 on the triangular lattice: 46 of 192 bound LPs failed with the default, none with this.
 RETRY_REGULARIZATION = 1e-7
@@ -74,7 +101,12 @@ class ClarabelSession(Session):
         super().__init__(model, options)
         import clarabel
 
-        A, b, cone_list = conic_form(model)
+        if options.formulation not in ("auto", "standard", "split"):
+            raise ModelError(f"formulation must be 'auto', 'standard' or 'split', got {options.formulation!r}")
+        self._split = split_map(model) if options.formulation != "standard" else None
+        if options.formulation == "split" and self._split is None:
+            raise ModelError("formulation 'split' needs a 2D model with friction (mu > 0) and its Coulomb rows")
+        A, b, cone_list = conic_form(model) if self._split is None else _split_form(model, self._split)
         cones = []
         for kind, dim in cone_list:
             if kind == "zero":
@@ -83,7 +115,8 @@ class ClarabelSession(Session):
                 cones.append(clarabel.NonnegativeConeT(dim))
             else:
                 cones.append(clarabel.SecondOrderConeT(dim))
-        self._args = (sp.csc_matrix((model.n_vars, model.n_vars)), A, b, cones)
+        n = A.shape[1]
+        self._args = (sp.csc_matrix((n, n)), A, b, cones)
         self._solver = None
         self._robust = None
         self._clarabel = clarabel
@@ -120,6 +153,8 @@ class ClarabelSession(Session):
 
     def minimize(self, c: np.ndarray) -> Outcome:
         q = np.asarray(c, dtype=float)
+        if self._split is not None:
+            q = np.asarray(self._split.T @ q).ravel()
         start = time.perf_counter()
         sol = self._solve(q, robust=False)
         status = translate(STATUS_TABLE, str(sol.status))
@@ -134,8 +169,29 @@ class ClarabelSession(Session):
         # Clarabel's z (c + A^T z = 0, z in the dual cones) is already the certificate's (y, z) on the first rows
         z = np.asarray(sol.z, dtype=float)
         n_eq, n_g = self.model.A_eq.shape[0], self.model.G.shape[0]
+        if self._split is not None:
+            x, dual_ineq = self._from_split(np.asarray(sol.x, dtype=float), z[n_eq:])
+            return Outcome(status, raw, x, float(sol.obj_val), int(sol.iterations), seconds,
+                           dual_eq=z[:n_eq], dual_ineq=dual_ineq)
         return Outcome(status, raw, np.array(sol.x), float(sol.obj_val), int(sol.iterations), seconds,
                        dual_eq=z[:n_eq], dual_ineq=z[n_eq:n_eq + n_g])
+
+    def _from_split(self, y: np.ndarray, z_pq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The point in ``fn, ft`` and the Coulomb rows' multipliers from the split solve.
+
+        With ``w = c + A_eq^T z_eq``, the split dual is ``T^T w = (z_p, z_q) >= 0``; the Coulomb rows
+        ``(+-ft - mu fn) / s <= 0`` (s their row scale) then take ``z_+ = s z_q / (2 a mu)`` and
+        ``z_- = s z_p / (2 a mu)``, which with ``fn >= 0`` inactive reproduce ``w``'s reduced cost
+        exactly: the same certificate as a standard solve that ended there.
+        """
+        model = self.model
+        m = model.n_contacts
+        a = 1.0 / max(1.0, model.mu)
+        factor = coulomb_row_scale(model.mu) / (2.0 * a * model.mu)
+        dual = np.empty(2 * m)
+        dual[0::2] = factor * z_pq[m:]
+        dual[1::2] = factor * z_pq[:m]
+        return np.asarray(self._split @ y).ravel(), dual
 
 
 class ClarabelBackend(Backend):

@@ -198,7 +198,7 @@ class ObjectiveSolver:
             # the ipm path skips Clarabel's iterative refinement on frictionless LPs (20% faster per solve;
             # its wider intervals are certified again with the proven maxima), the tight path keeps it
             refine = self.settings.refine or name == "ipm-tight" or self.model.has_cones or self.model.G.shape[0] > 0
-            options = SolverOptions(tolerance=tol, refinement=refine, **limits)
+            options = SolverOptions(tolerance=tol, refinement=refine, formulation=user.formulation, **limits)
             backend = "clarabel"
         elif name == "admm":
             options = SolverOptions(tolerance=given if given is not None else ADMM_TOLERANCE,
