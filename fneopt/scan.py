@@ -80,18 +80,10 @@ def task_path(out_dir: str | os.PathLike, key: str) -> Path:
 
 def write_json_atomic(path: Path, record: Mapping[str, Any]) -> None:
     """Write ``record`` (plain JSON types) to ``path`` so that readers see the old file or the whole new one."""
+    from fneopt.io.files import write_atomic
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(record, fh, indent=1, allow_nan=False)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    write_atomic(path, (json.dumps(record, indent=1, allow_nan=False) + "\n").encode("utf-8"))
 
 
 def read_record(path: Path) -> dict[str, Any] | None:

@@ -239,3 +239,37 @@ def measured_wall_loads(network: Network, per: str = "side") -> dict[str, WallLo
             out[f"{name} contact {int(network.contact_id[c])}"] = WallLoad((wall_grain,), float(fn[c]),
                                                                             (int(network.contact_id[c]),))
     return out
+
+
+def virial_weights(model: Any, walls: list[int], outer_radius: float) -> np.ndarray:
+    """Weights of a force model's equality rows whose combination is the virial of its box.
+
+    Weighting the force balance row of free grain g along axis a by ``(x_g - x_0)_a`` (``x_0`` the
+    centroid of the free grains, lengths in the model's ``length_scale``) gives ``f_c . r_c`` for a
+    contact between free grains (``n . r > 0``) and ``-f_c . (x_i - x_0)`` for a contact of free grain
+    i with a wall, which can be negative. Adding ``v_w`` times the load row of wall w (rows
+    ``walls``: ``sum fn = W_w`` over its contacts) with ``v_w = 1 + max over its contacts of
+    -(a_n - outer_radius |a_t|)`` makes every wall contact's weight at least 1 for any tangential
+    force in the Coulomb section (``outer_radius``: its largest ``|ft| / fn``). Whether every
+    contact's weight is then positive (a variable box, :func:`fneopt.solve.duality.variable_box`)
+    the caller checks on the combined row itself.
+    """
+    net = model.network
+    m = model.n_contacts
+    weights = np.zeros(model.A_eq.shape[0])
+    index = {int(g): k for k, g in enumerate(net.grain_id)}
+    free = ~net.fixed
+    origin = net.position[free].mean(axis=0) if free.any() else np.zeros(net.dim)
+    for k, label in enumerate(model.eq_labels):
+        parts = label.split()
+        if label.startswith("force balance grain ") and len(parts) == 5 and parts[4] in "xyz":
+            axis = "xyz".index(parts[4])
+            weights[k] = (net.position[index[int(parts[3])], axis] - origin[axis]) / model.length_scale
+    row = np.asarray(model.A_eq.T @ weights).ravel()
+    tangential = row[m:].reshape(-1, m)
+    weight = row[:m] - outer_radius * np.sqrt(np.sum(tangential ** 2, axis=0))
+    for k in walls:
+        contacts = model.A_eq[k].indices[model.A_eq[k].indices < m]
+        if contacts.size:
+            weights[k] = 1.0 + max(0.0, float(np.max(-weight[contacts])))
+    return weights

@@ -17,17 +17,21 @@ import pytest
 
 import fneopt.sweep
 from fneopt.cli import main
+from fneopt.errors import ModelError
 from fneopt.io import save_network
 from fneopt.model import build_model
 from fneopt.network import Network
 from fneopt.scenes import groove, triangular
 from fneopt.scenes.jammed import jammed
+from fneopt.solve import SolverOptions
 from fneopt.solve.duality import variable_box
 from fneopt.sweep import bounds
 from fneopt.sweep import paths as paths_mod
 
 #: the exact max fn of contacts 18-26 of the rotated-normal network (HiGHS vertex, 2 decimals)
 ROTATED_MAX = 318.26
+#: how far HiGHS's vertices may sit off the exact optimum (its feasibility tolerance 1e-7; units of <f>)
+HIGHS_VERTEX_TOL = 1e-6
 
 
 def rotated_normals() -> Network:
@@ -88,19 +92,47 @@ def test_rotated_normal_counterexample_in_every_mode(kwargs):
 
 def test_without_a_finite_certificate_the_status_says_uncertified(tmp_path, capsys):
     """No box (here: rotated normals; likewise open networks): only intervals whose multipliers are dual
-    feasible to rounding are finite; the text summary prints the status, never 'certified' for the rest."""
-    result = bounds(build_model(rotated_normals(), mu=10.0), workers=1)
+    feasible to rounding are finite; the text summary prints the status, never 'certified' for the rest.
+    The standard formulation (fn, ft, Coulomb rows) leaves one such interval open here."""
+    standard = SolverOptions(formulation="standard")
+    result = bounds(build_model(rotated_normals(), mu=10.0), workers=1, options=standard)
     claims_only_what_it_proved(result)
     assert result.status == "uncertified" and result.worst_width == np.inf
     path = tmp_path / "rotated.json"
     save_network(rotated_normals(), path)
-    assert main(["bounds", str(path), "--mu", "10"]) == 0
+    assert main(["bounds", str(path), "--mu", "10", "--formulation", "standard"]) == 0
     text = capsys.readouterr().out
     assert "UNCERTIFIED" in text and "every bound within" not in text
     # vertices whose certificates stay open go on to the tight interior point: whatever that proves, not "exact"
-    assert main(["bounds", str(path), "--mu", "10", "--exact", "--json"]) == 0
+    assert main(["bounds", str(path), "--mu", "10", "--exact", "--json", "--formulation", "standard"]) == 0
     out = strict_loads(capsys.readouterr().out)
     assert out["status"] in ("certified", "uncertified") and out["n_solves_by_path"]["ipm-tight"] > 0
+
+
+def test_split_multipliers_certify_without_a_box():
+    """The split formulation's multipliers are dual feasible by construction: the same rotated network
+    is certified, and every interval contains HiGHS's vertex value."""
+    model = build_model(rotated_normals(), mu=10.0)
+    result = bounds(model, workers=1)
+    claims_only_what_it_proved(result)
+    assert result.status == "certified"
+    vertex = bounds(model, workers=1, exact=True, backend="highs").table
+    slack = HIGHS_VERTEX_TOL * result.mean_force
+    table = result.table
+    assert np.all(vertex["max"] >= table["max"] - slack) and np.all(vertex["max"] <= table["max_upper"] + slack)
+    assert np.all(vertex["min"] <= table["min"] + slack) and np.all(vertex["min"] >= table["min_lower"] - slack)
+    normal_max = table.xs("n", level="component")["max"].to_numpy()
+    assert np.allclose(normal_max[18:27], ROTATED_MAX, rtol=1e-5)
+
+
+def test_formulation_reaches_clarabel_or_is_refused():
+    model = build_model(rotated_normals(), mu=10.0)
+    with pytest.raises(ModelError, match="formulation 'split' is Clarabel's"):
+        bounds(model, backend="cvxpy", options=SolverOptions(formulation="split"), workers=1)
+    with pytest.raises(ModelError, match="formulation 'split' needs a 2D model with friction"):
+        bounds(build_model(triangular(3)), options=SolverOptions(formulation="split"), workers=1)
+    with pytest.raises(ModelError, match="formulation must be"):
+        bounds(model, options=SolverOptions(formulation="pq"), workers=1)
 
 
 def test_open_network_is_certified_only_by_finite_certificates():
@@ -263,6 +295,6 @@ def test_every_mode_prints_strict_json(jam_file, capsys, argv):
 def test_unproven_json_is_strict(tmp_path, capsys):
     path = tmp_path / "rotated.json"
     save_network(rotated_normals(), path)
-    assert main(["bounds", str(path), "--mu", "10", "--json"]) == 0
+    assert main(["bounds", str(path), "--mu", "10", "--json", "--formulation", "standard"]) == 0
     out = strict_loads(capsys.readouterr().out)
     assert out["status"] == "uncertified" and out["worst_width"] is None and out["uncertified"] > 0

@@ -52,7 +52,8 @@ def cmd_bounds(args: argparse.Namespace) -> int:
     result = bounds(model, error=error, exact=args.exact, backend=backend, contacts=contacts, region=region,
                     components=components, sample=args.sample, seed=args.seed, eta_error=args.eta_error,
                     normalisation=args.normalisation,
-                    options=SolverOptions(tolerance=args.tolerance, max_iter=args.max_iter, time_limit=args.time_limit),
+                    options=SolverOptions(tolerance=args.tolerance, max_iter=args.max_iter, time_limit=args.time_limit,
+                                          formulation=args.formulation),
                     workers=args.workers, scheduler=args.scheduler, dask=args.dask, checkpoint=args.checkpoint,
                     progress=args.progress if args.progress is not None else sys.stderr.isatty())
     if args.out:
@@ -151,6 +152,9 @@ def register(subparsers) -> None:
                    help="tolerance of the first solver path (default: from --error; OSQP 1e-4)")
     p.add_argument("--max-iter", type=nonnegative_int, default=0, help="iteration cap per solve (0: the solver's)")
     p.add_argument("--time-limit", type=seconds_limit, default=float("inf"), help="seconds per solve")
+    p.add_argument("--formulation", choices=("auto", "standard", "split"), default="auto",
+                   help="2D friction on Clarabel: split (p, q = (fn +- ft/mu)/2 >= 0, no Coulomb rows), standard "
+                        "(fn, ft and Coulomb rows) or auto (split for 1e-4 <= mu <= 100)")
     p.add_argument("--normalisation", type=normalisation, default="auto",
                    help="eta normalisation: auto (midrange for n, mean normal force for t), midrange, mean-normal or a number")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,

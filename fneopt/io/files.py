@@ -1,7 +1,9 @@
-"""Reading a network file's text, with one set of error messages for every reader."""
+"""Reading a network file's text, with one set of error messages for every reader; atomic writes."""
 
 from __future__ import annotations
 
+import os
+import uuid
 from pathlib import Path
 
 from fneopt.errors import NetworkError
@@ -34,3 +36,18 @@ def read_text(path: Path | str, *, expected: str = "a file", strict_utf8: bool =
         return raw.decode("utf-8-sig", errors="strict" if strict_utf8 else "replace")
     except UnicodeDecodeError as exc:
         raise NetworkError("file", f"not UTF-8 text (bad byte at offset {exc.start})", source=src) from None
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that readers see the old file or the whole new one (a unique
+    temporary name in the same folder, flushed to disk, then renamed over ``path``)."""
+    tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()

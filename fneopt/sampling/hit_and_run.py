@@ -33,7 +33,6 @@ costs O(rows x dim) anyway, which BLAS does well for a batch).
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -43,17 +42,10 @@ from scipy.linalg.blas import dger as _dger
 
 from fneopt.errors import ModelError
 from fneopt.polytope import ReducedPolytope
+from fneopt.solve.base import available_cores as default_threads
 
 DIRECTIONS = ("coordinate", "random")
 _POOLS: dict[int, ThreadPoolExecutor] = {}
-
-
-def default_threads() -> int:
-    """CPU cores this process may run on (``os.sched_getaffinity``), at least 1."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def _pool(n: int) -> ThreadPoolExecutor:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
@@ -38,7 +39,7 @@ class SolverOptions:
     formulation
         Clarabel only, 2D friction: ``split`` solves in the variables ``p, q = (fn +- ft / mu) / 2``
         (``p, q >= 0`` replace ``fn >= 0`` and both Coulomb rows: a smaller KKT system), ``standard``
-        in ``fn, ft`` with the Coulomb rows; ``auto`` is ``split`` for 2D friction. Points and
+        in ``fn, ft`` with the Coulomb rows; ``auto`` is ``split`` for 2D friction with 1e-4 <= mu <= 100. Points and
         multipliers come back in ``fn, ft`` either way. Measured here on a LAMMPS 2D packing
         (N = 1000, mu = 0.3, 1408 contacts): 0.088 s against 0.136 s per LP, same maxima to 1e-6.
     lp_method
@@ -111,3 +112,12 @@ class Backend(ABC):
     @abstractmethod
     def open(self, model: ForceModel, options: SolverOptions | None = None) -> Session:
         """Load ``model`` into a new session."""
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on (``os.sched_getaffinity``), at least 1: the default
+    number of workers of the bounds sweep and of sampler threads."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)

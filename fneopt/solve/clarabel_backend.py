@@ -58,6 +58,12 @@ def conic_form(model: ForceModel) -> tuple[sp.csc_matrix, np.ndarray, list[tuple
     return sp.vstack(blocks, format="csc"), np.concatenate(rhs), cones
 
 
+#: ``auto`` splits 2D friction for mu in this range: outside it the split's duals, mapped back
+#: through ``1 / mu``, or its ``fn = (p + q) / mu`` lose the digits a certificate needs (mu = 1e-8:
+#: fn off by 1e-2 <f>; mu = 1e6: uncertified); the hard cases test both ends
+SPLIT_MU = (1e-4, 1e2)
+
+
 def split_map(model: ForceModel) -> sp.csr_matrix | None:
     """``T`` with ``x = T y`` from the split variables ``y = (p, q) >= 0`` of 2D friction, or None.
 
@@ -104,6 +110,8 @@ class ClarabelSession(Session):
         if options.formulation not in ("auto", "standard", "split"):
             raise ModelError(f"formulation must be 'auto', 'standard' or 'split', got {options.formulation!r}")
         self._split = split_map(model) if options.formulation != "standard" else None
+        if options.formulation == "auto" and self._split is not None and not SPLIT_MU[0] <= model.mu <= SPLIT_MU[1]:
+            self._split = None
         if options.formulation == "split" and self._split is None:
             raise ModelError("formulation 'split' needs a 2D model with friction (mu > 0) and its Coulomb rows")
         A, b, cone_list = conic_form(model) if self._split is None else _split_form(model, self._split)

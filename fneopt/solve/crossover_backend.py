@@ -46,7 +46,8 @@ class CrossoverSession(Session):
 
         self._highspy = highspy
         self._ipm = ClarabelSession(model, SolverOptions(tolerance=START_TOLERANCE, time_limit=options.time_limit,
-                                                         max_iter=options.max_iter))
+                                                         max_iter=options.max_iter,
+                                                         formulation=options.formulation))
         self._highs = HighsSession(model, SolverOptions(simplex="primal", time_limit=options.time_limit))
         h = self._highs._h
         h.setOptionValue("simplex_strategy", PRIMAL_SIMPLEX)

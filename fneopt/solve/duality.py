@@ -38,6 +38,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from fneopt.model import ForceModel
+from fneopt.walls import virial_weights
 
 EPS = float(np.finfo(float).eps)
 #: safety factor on the floating-point error estimate of reduced costs (open boundaries only)
@@ -155,7 +156,7 @@ def variable_box(model: ForceModel) -> VariableBox:
     inf = np.full(m, np.inf)
     walls = [k for k, lab in enumerate(model.eq_labels) if lab.startswith("wall load ")]
     if model.stress is None and walls:
-        weights, source = _wall_virial_weights(model, walls), "wall virial row"
+        weights, source = virial_weights(model, walls, section_radius(model)), "wall virial row"
     elif model.stress is None or not diag:
         why = ("none: open boundaries, loaded through grain loads; no equality row bounds the forces"
                if model.stress is None else "none: no diagonal stress row survived")
@@ -174,38 +175,6 @@ def variable_box(model: ForceModel) -> VariableBox:
                f"mu, or a support without an imposed load), so the {source} bounds no contact")
         return _box(model, inf, rho, weights, row, rhs, eff, why)
     return _box(model, max(rhs, 0.0) / eff, rho, weights, row, rhs, eff, source)
-
-
-def _wall_virial_weights(model: ForceModel, walls: list[int]) -> np.ndarray:
-    """Row weights whose combination is the virial of a box loaded through its walls.
-
-    Weighting the force balance row of free grain g along axis a by ``(x_g - x_0)_a`` (``x_0`` the
-    centroid of the free grains, lengths in ``length_scale``) gives ``f_c . r_c`` for a contact
-    between free grains (``a_n = n . r > 0``) and ``-f_c . (x_i - x_0)`` for a contact of free grain i
-    with a support, which can be negative. Adding ``v_w`` times the load row of wall w
-    (``sum fn = W_w`` over its contacts) with ``v_w = 1 + max over its contacts of
-    ((x_i - x_0) . n + h(t-part))`` makes every wall contact's weight at least 1. Whether every
-    ``a~_c`` is then positive (a box) is checked by the caller from the combined row itself.
-    """
-    net = model.network
-    m = model.n_contacts
-    weights = np.zeros(model.A_eq.shape[0])
-    index = {int(g): k for k, g in enumerate(net.grain_id)}
-    free = ~net.fixed
-    origin = net.position[free].mean(axis=0) if free.any() else np.zeros(net.dim)
-    for k, lab in enumerate(model.eq_labels):
-        parts = lab.split()
-        if lab.startswith("force balance grain ") and len(parts) == 5 and parts[4] in "xyz":
-            g = index[int(parts[3])]
-            weights[k] = (net.position[g, "xyz".index(parts[4])] - origin["xyz".index(parts[4])]) / model.length_scale
-    row = np.asarray(model.A_eq.T @ weights).ravel()
-    a_t = row[m:].reshape(model.n_tangential, m) if model.n_tangential else np.zeros((0, m))
-    eff = row[:m] - section_support(model, -a_t)
-    for k in walls:
-        contacts = model.A_eq[k].indices[model.A_eq[k].indices < m]
-        if contacts.size:
-            weights[k] = 1.0 + max(0.0, float(np.max(-eff[contacts])))
-    return weights
 
 
 def _is_diagonal_stress(label: str) -> bool:

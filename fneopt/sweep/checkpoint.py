@@ -12,13 +12,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import uuid
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from fneopt.errors import FneoptError
+from fneopt.io.files import write_atomic
 from fneopt.model import ForceModel
 
 MANIFEST_FORMAT = "fneopt-bounds-checkpoint/2"
@@ -82,7 +82,7 @@ class ChunkStore:
                 raise CheckpointError(f"{self.folder} is the checkpoint of another sweep (differs in {diff}): "
                                       "delete it or choose another folder")
         else:
-            _atomic_write(path, json.dumps(manifest, indent=1).encode())
+            write_atomic(path, json.dumps(manifest, indent=1).encode())
         self.written = 0
         self.loaded = 0
 
@@ -107,18 +107,6 @@ class ChunkStore:
 
         buf = io.BytesIO()
         np.savez(buf, **{name: np.asarray(chunk[name]) for name in CHUNK_FIELDS})
-        _atomic_write(self.path(key), buf.getvalue())
+        write_atomic(self.path(key), buf.getvalue())
         self.written += 1
 
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()

@@ -29,6 +29,7 @@ import pandas as pd
 from fneopt.errors import InfeasibleError, ModelError, NotAModelError, SolverError, require_model
 from fneopt.model import ForceModel, Residuals
 from fneopt.solve import SolverOptions
+from fneopt.solve.base import available_cores as default_workers
 from fneopt.sweep import sampled as sampled_mod
 from fneopt.sweep.checkpoint import ChunkStore, model_fingerprint
 from fneopt.sweep.paths import PATHS, VERTEX_PATHS, PathSettings, route
@@ -152,14 +153,6 @@ class BoundsResult:
             "chunks_loaded": self.chunks_loaded, "chunks_written": self.chunks_written,
             "selection": self.selection, "sampled_eta": self.sampled.as_dict() if self.sampled else None,
         }
-
-
-def default_workers() -> int:
-    """Every core this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def bounds(
@@ -298,6 +291,12 @@ def _checked(model, error, exact, backend, normalisation, options, chunk_size, w
         raise ModelError(f"tolerance must be a positive number, got {options.tolerance!r}")
     if options.max_iter < 0 or not options.time_limit > 0:
         raise ModelError(f"max_iter must be >= 0 and time_limit > 0, got {options.max_iter}, {options.time_limit}")
+    if options.formulation not in ("auto", "standard", "split"):
+        raise ModelError(f"formulation must be 'auto', 'standard' or 'split', got {options.formulation!r}")
+    if options.formulation != "auto" and not any(PATHS[p] in ("ipm", "ipm-tight") for p in paths):
+        raise ModelError(f"formulation {options.formulation!r} is Clarabel's; backend {backend} does not use it")
+    if options.formulation == "split" and (model.has_cones or model.n_tangential != 1 or not model.mu > 0):
+        raise ModelError("formulation 'split' needs a 2D model with friction (mu > 0)")
     if int(chunk_size) < 1:
         raise ModelError(f"chunk_size must be at least 1, got {chunk_size}")
     n_workers = default_workers() if workers is None else int(workers)

@@ -62,7 +62,6 @@ VERTEX_PATHS = ("exact", "simplex")
 #: named backends and the paths they run (LPs; cones in :func:`route`)
 BACKEND_PATHS = {"clarabel": ("ipm", "exact"), "highs": ("simplex", "exact"), "crossover": ("exact",),
                  "osqp": ("admm", "ipm", "exact"), "cvxpy": ("cvxpy",), "cvxpy-highs": ("cvxpy-highs",)}
-#: where a route ends on a vertex path, :func:`route` adds a last ``ipm-tight`` (see there)
 
 
 def route(model: ForceModel, backend: str | None, exact: bool) -> tuple[int, ...]:
@@ -209,7 +208,8 @@ class ObjectiveSolver:
             backend, options = "highs", SolverOptions(simplex=user.simplex, lp_method=method, **limits)
         else:
             backend = {"exact": "crossover"}.get(name, name)
-            options = SolverOptions(tolerance=given, **limits)
+            # the crossover starts from a Clarabel point: the formulation reaches that solve
+            options = SolverOptions(tolerance=given, formulation=user.formulation, **limits)
         self._sessions[path] = get_backend(backend).open(self.model, options)
         return self._sessions[path]
 

@@ -118,7 +118,8 @@ def add_eta(table: pd.DataFrame, normalisation: str | float) -> tuple[pd.DataFra
     lo, hi = table["min"].to_numpy(float), table["max"].to_numpy(float)
     m_lo, M_hi = table["min_lower"].to_numpy(float), table["max_upper"].to_numpy(float)
     sel = live & normal
-    mean_normal = float(np.mean(0.5 * (lo + hi)[sel])) if sel.any() else float("nan")
+    with np.errstate(invalid="ignore"):  # unbounded rows: inf + inf is inf, -inf + inf is NaN (said below)
+        mean_normal = float(np.mean(0.5 * (lo + hi)[sel])) if sel.any() else float("nan")
     floor = ETA_FLOOR * mean_normal if np.isfinite(mean_normal) and mean_normal > 0 else 0.0
     with np.errstate(invalid="ignore", divide="ignore"):
         num_lo, num_hi = np.maximum(hi - lo, 0.0), M_hi - m_lo  # max >= min at the exact bounds too
