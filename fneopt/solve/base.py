@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fneopt.errors import ModelError
 from fneopt.model import ForceModel
 from fneopt.solve.status import Status
 
@@ -57,6 +58,14 @@ class SolverOptions:
     simplex: str = "auto"
     lp_method: str = "simplex"
     formulation: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.tolerance is not None and not (np.isfinite(self.tolerance) and self.tolerance > 0):
+            raise ModelError(f"tolerance must be a positive number, got {self.tolerance!r}")
+        if self.max_iter < 0 or not self.time_limit > 0:
+            raise ModelError(f"max_iter must be >= 0 and time_limit > 0, got {self.max_iter}, {self.time_limit}")
+        if self.formulation not in ("auto", "standard", "split"):
+            raise ModelError(f"formulation must be 'auto', 'standard' or 'split', got {self.formulation!r}")
 
 
 @dataclass(frozen=True)

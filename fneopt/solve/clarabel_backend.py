@@ -107,8 +107,6 @@ class ClarabelSession(Session):
         super().__init__(model, options)
         import clarabel
 
-        if options.formulation not in ("auto", "standard", "split"):
-            raise ModelError(f"formulation must be 'auto', 'standard' or 'split', got {options.formulation!r}")
         self._split = split_map(model) if options.formulation != "standard" else None
         if options.formulation == "auto" and self._split is not None and not SPLIT_MU[0] <= model.mu <= SPLIT_MU[1]:
             self._split = None

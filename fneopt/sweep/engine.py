@@ -287,12 +287,6 @@ def _checked(model, error, exact, backend, normalisation, options, chunk_size, w
     paths = route(model, backend, exact)
     check_normalisation(normalisation)
     options = options or SolverOptions()
-    if options.tolerance is not None and not (np.isfinite(options.tolerance) and options.tolerance > 0):
-        raise ModelError(f"tolerance must be a positive number, got {options.tolerance!r}")
-    if options.max_iter < 0 or not options.time_limit > 0:
-        raise ModelError(f"max_iter must be >= 0 and time_limit > 0, got {options.max_iter}, {options.time_limit}")
-    if options.formulation not in ("auto", "standard", "split"):
-        raise ModelError(f"formulation must be 'auto', 'standard' or 'split', got {options.formulation!r}")
     if options.formulation != "auto" and not any(PATHS[p] in ("ipm", "ipm-tight") for p in paths):
         raise ModelError(f"formulation {options.formulation!r} is Clarabel's; backend {backend} does not use it")
     if options.formulation == "split" and (model.has_cones or model.n_tangential != 1 or not model.mu > 0):
