@@ -228,6 +228,7 @@ PASS_THROUGH = [
     (["--checkpoint", "ck"], {"checkpoint": "ck"}),
     (["--progress"], {"progress": True}),
     (["--tolerance", "1e-7", "--max-iter", "50", "--time-limit", "9"], {}),
+    (["--formulation", "standard"], {}),
 ]
 
 
@@ -246,6 +247,7 @@ def test_every_option_reaches_the_engine(jam_file, monkeypatch, argv, expected):
         assert seen[key] == value, key
     if "--tolerance" in argv:
         assert (seen["options"].tolerance, seen["options"].max_iter, seen["options"].time_limit) == (1e-7, 50, 9.0)
+    assert seen["options"].formulation == ("standard" if "--formulation" in argv else "auto")
 
 
 REFUSED = [
@@ -258,6 +260,8 @@ REFUSED = [
     (["--max-iter", "-1"], "--max-iter"),
     (["--exact", "--solver", "osqp"], "exact (vertex) bounds run on"),
     (["--solver", "cvxpy", "--exact"], "exact (vertex) bounds run on"),
+    (["--solver", "cvxpy", "--formulation", "split"], "is Clarabel's"),
+    (["--formulation", "split"], "needs a 2D model with friction"),
 ]
 
 
