@@ -8,7 +8,8 @@ Every command runs as a separate ``fneopt`` process (start-up, reading and writi
 in this order: import, check, infer (exact: refused, exit 3), infer --sigma-balance, infer
 --candidates, info / center / bounds --sample on the candidates' network with its wall loads.
 
-Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/photoelastic_frame.py [--n 535] [--seed 0] [--sample 8]``.
+Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/photoelastic_frame.py [--n 535] [--seed 0] [--sample 8]``;
+on a real frame instead: ``--particles P.csv --contacts C.csv [--frame K]`` (the same commands on those files).
 Times are wall seconds of this run (the machine's load shows in them); the last column is the exit status.
 """
 
@@ -33,17 +34,28 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--sample", type=int, default=8, help="contacts bounded by the last command")
     parser.add_argument("--mu", default="0.3")
+    parser.add_argument("--particles", type=Path, default=None, help="a real frame's particle table")
+    parser.add_argument("--contacts", type=Path, default=None, help="a real frame's contact table")
+    parser.add_argument("--frame", default=None, help="the frame to read from a multiframe file")
     args = parser.parse_args()
+    if (args.particles is None) != (args.contacts is None):
+        parser.error("--particles and --contacts go together")
     folder = Path(tempfile.mkdtemp(prefix="fneopt-frame-"))
     start = time.perf_counter()
-    pos, rad, pairs, forces, _ = jammed_box(args.n, seed=args.seed)
-    write_real_like_frame(folder, pos, rad, pairs, forces, seed=args.seed)
-    print(f"frame: {args.n} disks, written in {time.perf_counter() - start:.1f} s to {folder}")
+    if args.particles is not None:
+        shutil.copyfile(args.particles, folder / "particles.csv")
+        shutil.copyfile(args.contacts, folder / "contacts.csv")
+        print(f"frame: {args.particles} and {args.contacts}, copied to {folder}")
+    else:
+        pos, rad, pairs, forces, _ = jammed_box(args.n, seed=args.seed)
+        write_real_like_frame(folder, pos, rad, pairs, forces, seed=args.seed)
+        print(f"frame: {args.n} disks, written in {time.perf_counter() - start:.1f} s to {folder}")
+    frame = ["--frame", args.frame] if args.frame is not None else []
     fneopt = shutil.which("fneopt") or str(Path(sys.executable).with_name("fneopt"))
     mu = ["--mu", args.mu]
     commands = [
-        ["import", "photoelastic", "--particles", "particles.csv", "--contacts", "contacts.csv", *mu, "--out",
-         "net.json"],
+        ["import", "photoelastic", "--particles", "particles.csv", "--contacts", "contacts.csv", *frame, *mu,
+         "--out", "net.json"],
         ["check", "net.json", *mu],
         ["infer", "net.json", "--sigma-n", "20%"],
         ["infer", "net.json", "--sigma-n", "20%", "--sigma-balance", "20%", "--out", "soft.json"],
