@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 
 from fneopt.errors import FneoptError, ModelError
+from fneopt.io.files import write_atomic
 
 #: the ``format`` field of every task file
 TASK_FORMAT = "fneopt-scan-task/1"
@@ -80,8 +81,6 @@ def task_path(out_dir: str | os.PathLike, key: str) -> Path:
 
 def write_json_atomic(path: Path, record: Mapping[str, Any]) -> None:
     """Write ``record`` (plain JSON types) to ``path`` so that readers see the old file or the whole new one."""
-    from fneopt.io.files import write_atomic
-
     path.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(path, (json.dumps(record, indent=1, allow_nan=False) + "\n").encode("utf-8"))
 

@@ -24,6 +24,7 @@ from fneopt.commands.common import (
     seconds_limit,
 )
 from fneopt.errors import ModelError
+from fneopt.solve.base import FORMULATIONS
 
 #: the certified error of ``--fast`` unless ``--error`` is given (units of <f>)
 FAST_ERROR = 1e-3
@@ -152,7 +153,7 @@ def register(subparsers) -> None:
                    help="tolerance of the first solver path (default: from --error; OSQP 1e-4)")
     p.add_argument("--max-iter", type=nonnegative_int, default=0, help="iteration cap per solve (0: the solver's)")
     p.add_argument("--time-limit", type=seconds_limit, default=float("inf"), help="seconds per solve")
-    p.add_argument("--formulation", choices=("auto", "standard", "split"), default="auto",
+    p.add_argument("--formulation", choices=FORMULATIONS, default="auto",
                    help="2D friction on Clarabel: split (p, q = (fn +- ft/mu)/2 >= 0, no Coulomb rows), standard "
                         "(fn, ft and Coulomb rows) or auto (split for 1e-4 <= mu <= 100)")
     p.add_argument("--normalisation", type=normalisation, default="auto",

@@ -12,6 +12,9 @@ from fneopt.errors import ModelError
 from fneopt.model import ForceModel
 from fneopt.solve.status import Status
 
+#: Clarabel's formulations of 2D friction (:attr:`SolverOptions.formulation`)
+FORMULATIONS = ("auto", "standard", "split")
+
 
 @dataclass(frozen=True)
 class SolverOptions:
@@ -64,7 +67,7 @@ class SolverOptions:
             raise ModelError(f"tolerance must be a positive number, got {self.tolerance!r}")
         if self.max_iter < 0 or not self.time_limit > 0:
             raise ModelError(f"max_iter must be >= 0 and time_limit > 0, got {self.max_iter}, {self.time_limit}")
-        if self.formulation not in ("auto", "standard", "split"):
+        if self.formulation not in FORMULATIONS:
             raise ModelError(f"formulation must be 'auto', 'standard' or 'split', got {self.formulation!r}")
 
 

@@ -30,6 +30,7 @@ from fneopt.errors import InfeasibleError, ModelError, NotAModelError, SolverErr
 from fneopt.model import ForceModel, Residuals
 from fneopt.solve import SolverOptions
 from fneopt.solve.base import available_cores as default_workers
+from fneopt.solve.clarabel_backend import split_map
 from fneopt.sweep import sampled as sampled_mod
 from fneopt.sweep.checkpoint import ChunkStore, model_fingerprint
 from fneopt.sweep.paths import PATHS, VERTEX_PATHS, PathSettings, route
@@ -289,8 +290,8 @@ def _checked(model, error, exact, backend, normalisation, options, chunk_size, w
     options = options or SolverOptions()
     if options.formulation != "auto" and not any(PATHS[p] in ("ipm", "ipm-tight") for p in paths):
         raise ModelError(f"formulation {options.formulation!r} is Clarabel's; backend {backend} does not use it")
-    if options.formulation == "split" and (model.has_cones or model.n_tangential != 1 or not model.mu > 0):
-        raise ModelError("formulation 'split' needs a 2D model with friction (mu > 0)")
+    if options.formulation == "split" and split_map(model) is None:
+        raise ModelError("formulation 'split' needs a 2D model with friction (mu > 0) and its Coulomb rows")
     if int(chunk_size) < 1:
         raise ModelError(f"chunk_size must be at least 1, got {chunk_size}")
     n_workers = default_workers() if workers is None else int(workers)
