@@ -15,22 +15,28 @@ from fneopt.scenes.jammed import jammed
 from fneopt.solve import SolverOptions
 from fneopt.sweep import bounds
 
-#: slack for comparing a certified end with HiGHS's vertex value (HiGHS is exact to ~1e-9 here)
+#: slack for comparing a certified end with HiGHS's (HiGHS's vertices are exact to ~1e-9 here)
 VERTEX_TOL = 1e-8
 
 
 def check_against(fast, exact, model):
-    """Intervals contain the vertex values; each width bounds the error of its row; eta intervals hold."""
+    """Both tables' intervals contain the truth, so they must meet; each width bounds the error of its row.
+
+    HiGHS's vertex values are themselves certified only to their own widths (the repaired vertex; up to
+    ~5e-8 <f> here, depending on the order the threads hand out the hot-started chains), so a fast end is
+    compared with the exact interval, not with its attained end alone.
+    """
     T = fast.table
     R = exact.table.loc[T.index]
     tol = VERTEX_TOL * model.force_scale
-    assert np.all(T["min_lower"] <= R["min"] + tol) and np.all(R["min"] <= T["min"] + tol)
-    assert np.all(T["max"] <= R["max"] + tol) and np.all(R["max"] <= T["max_upper"] + tol)
+    for end, lower, upper in (("min", "min_lower", "min"), ("max", "max", "max_upper")):
+        apart = np.maximum(T[lower] - R[upper], R[lower] - T[upper])
+        assert np.all(apart <= tol), f"{end} intervals do not meet on rows {list(T.index[apart > tol])}"
     err = np.maximum(np.abs(T["max"] - R["max"]), np.abs(T["min"] - R["min"]))
-    assert np.all(err <= T["width"] + tol)
+    assert np.all(err <= T["width"] + R["width"] + tol)
     ok = (T["status"] != "rattler") & R["eta"].notna()
-    assert np.all(T.loc[ok, "eta_lower"] <= R.loc[ok, "eta"] + 1e-7)
-    assert np.all(R.loc[ok, "eta"] <= T.loc[ok, "eta_upper"] + 1e-7)
+    assert np.all(T.loc[ok, "eta_lower"] <= R.loc[ok, "eta_upper"] + 1e-7)
+    assert np.all(R.loc[ok, "eta_lower"] <= T.loc[ok, "eta_upper"] + 1e-7)
     return float(err.max())
 
 
