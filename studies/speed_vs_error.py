@@ -36,10 +36,17 @@ pyramid LP, not of the cone), error (the requested certified error, <f>), escala
 paths after the first), mins_proven. ``speed_vs_error.png``: time against error, log-log, one
 panel per case.
 
+With ``--samples K1,K2,...`` the 2D frictionless case also measures the sampled <eta> (``bounds(sample=K,
+seed=...)``, one worker, the default certified error) as time against the half-width of its 95% interval,
+against the <eta> of a full sweep of the same packing (the population value the interval should cover).
+Columns of ``sampled_eta.csv``: case, sample, seconds, estimate, half_width, relative_half_width, population_eta,
+full_seconds, covered; ``sampled_eta.png``: seconds against relative half-width.
+
 Usage::
 
     python studies/speed_vs_error.py --out OUT            # default sizes (several minutes, one core)
     python studies/speed_vs_error.py --quick --out OUT    # a small version, well under a minute
+    python studies/speed_vs_error.py --n 1000 --cases 2d-frictionless,2d-frictional --samples 10,20,50,100 --out OUT
 """
 
 from __future__ import annotations
@@ -58,6 +65,9 @@ COLUMNS = ["case", "method", "tolerance", "facets", "seconds", "n_lps", "max_eta
 CLARABEL_TOLS = (1e-4, 1e-6, 1e-8)
 OSQP_TOLS = (1e-3, 1e-4, 1e-5)
 FACETS = (4, 8, 16, 32)
+CASES = ("2d-frictionless", "2d-frictional", "3d-frictional")
+SAMPLED_COLUMNS = ["case", "sample", "seconds", "estimate", "half_width", "relative_half_width", "population_eta",
+                   "full_seconds", "covered"]
 MU = 0.5
 #: the error of the loose-solver rows: wider than any of their intervals, so no answer is escalated
 ALONE_ERROR = 1.0
@@ -155,14 +165,56 @@ def run_case(case: str, model, ids: np.ndarray, reference: str, log) -> tuple[li
     return rows, ref
 
 
-def run_pyramids(case: str, net, ids: np.ndarray, ref, log) -> list[dict[str, Any]]:
+def run_sampled(case: str, model, samples: Sequence[int], seed: int, log) -> list[dict[str, Any]]:
+    """Sampled <eta> for each sample size, against the <eta> of a full sweep (one worker each)."""
+    from fneopt.sweep import bounds
+
+    full = bounds(model, workers=1)
+    log(f"{case}: full sweep {full.seconds:.1f} s, <eta> = {full.eta_mean:.6f}, status {full.status}")
+    rows = []
+    for k in samples:
+        res = bounds(model, sample=int(k), seed=seed, workers=1)
+        est, half = res.sampled.estimate["all"], res.sampled.half_width["all"]
+        rows.append(dict(case=case, sample=int(k), seconds=res.seconds, estimate=est, half_width=half,
+                         relative_half_width=half / abs(est), population_eta=full.eta_mean,
+                         full_seconds=full.seconds, covered=bool(abs(est - full.eta_mean) <= half)))
+        log(f"{case}: sample {k}: {res.seconds:.1f} s, <eta> = {est:.5f} +- {half:.5f} (full {full.eta_mean:.5f})")
+    return rows
+
+
+def plot_sampled(df: pd.DataFrame, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.2, 4.4))
+    for case, grp in df.groupby("case", sort=False):
+        ax.loglog(grp["seconds"], grp["relative_half_width"], "o-", label=f"{case}, sampled")
+        for _, r in grp.iterrows():
+            ax.annotate(f"K={int(r['sample'])}", (r["seconds"], r["relative_half_width"]), fontsize=7,
+                        xytext=(3, 3), textcoords="offset points")
+        ax.axvline(float(grp["full_seconds"].iloc[0]), color="grey", ls=":", label=f"{case}, full sweep")
+    ax.set_xlabel("seconds")
+    ax.set_ylabel("95% half-width of <eta> / <eta>")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def _list(text: str, kind=str) -> list:
+    return [kind(v) for v in text.split(",") if v.strip()]
+
+
+def run_pyramids(case: str, net, ids: np.ndarray, ref, log, facets: Sequence[int] = FACETS) -> list[dict[str, Any]]:
     """Inscribed k-facet pyramids (LPs, solved by Clarabel at 1e-10), against the exact-cone reference."""
     from fneopt.model import ConeApproximation, build_model
     from fneopt.solve import SolverOptions
     from fneopt.sweep import bounds
 
     rows = []
-    for k in FACETS:
+    for k in facets:
         model = build_model(net, mu=MU, cone=ConeApproximation("inscribed", k))
         # an interior point at 1e-10: the warm dual simplex took 200 s for k = 4 on 150 spheres here
         res = bounds(model, backend="clarabel", options=SolverOptions(tolerance=1e-10), contacts=ids, workers=1)
@@ -216,9 +268,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--contacts", type=int, default=40, help="random contacts bounded in 2D (0: all)")
     p.add_argument("--contacts3d", type=int, default=12, help="random contacts bounded in 3D (0: all)")
     p.add_argument("--seed", type=int, default=1, help="packing seed and subset seed")
+    p.add_argument("--cases", default=",".join(CASES), help=f"comma-separated cases among {', '.join(CASES)}")
+    p.add_argument("--facets", default=",".join(map(str, FACETS)), help="pyramid facet counts of the 3D case")
+    p.add_argument("--samples", default="", help="sample sizes K for the sampled <eta> of the 2D frictionless case")
     p.add_argument("--quick", action="store_true", help="small sizes (well under a minute)")
     p.add_argument("--out", type=Path, default=Path("studies/output/speed_vs_error"))
     args = p.parse_args(argv)
+    cases, facets, samples = _list(args.cases), _list(args.facets, int), _list(args.samples, int)
+    unknown = sorted(set(cases) - set(CASES))
+    if unknown or not cases:
+        p.error(f"--cases: unknown {unknown}; choose among {', '.join(CASES)}")
+    if any(k < 2 for k in samples) or any(k < 3 for k in facets):
+        p.error("--samples need at least 2 contacts each, --facets at least 3")
     if args.quick:
         args.n, args.n3, args.contacts, args.contacts3d = 40, 24, 5, 3
     from fneopt.model import build_model
@@ -236,22 +297,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         frame.to_csv(args.out / "speed_vs_error.csv", index=False)
         return frame
 
-    net2 = jammed(args.n, 2, pressure=1e-2, seed=args.seed)
-    free = build_model(net2)
-    ids2 = subset(free, args.contacts, args.seed)
-    rows += run_case("2d-frictionless", free, ids2, "highs", log)[0]
-    save()
-    fric = build_model(net2, mu=MU)
-    rows += run_case("2d-frictional", fric, ids2[np.isin(ids2, fric.network.contact_id)], "highs", log)[0]
-    save()
-    net3 = jammed(args.n3, 3, pressure=1e-2, seed=args.seed)
-    cone = build_model(net3, mu=MU)
-    ids3 = subset(cone, args.contacts3d, args.seed)
-    case_rows, ref3 = run_case("3d-frictional", cone, ids3, "clarabel", log)
-    rows += case_rows
-    rows += run_pyramids("3d-frictional", net3, ids3, ref3, log)
+    net2 = jammed(args.n, 2, pressure=1e-2, seed=args.seed) if {"2d-frictionless", "2d-frictional"} & set(cases) else None
+    if net2 is not None:
+        free = build_model(net2)
+        ids2 = subset(free, args.contacts, args.seed)
+    if "2d-frictionless" in cases:
+        rows += run_case("2d-frictionless", free, ids2, "highs", log)[0]
+        save()
+    if "2d-frictional" in cases:
+        fric = build_model(net2, mu=MU)
+        rows += run_case("2d-frictional", fric, ids2[np.isin(ids2, fric.network.contact_id)], "highs", log)[0]
+        save()
+    if "3d-frictional" in cases:
+        net3 = jammed(args.n3, 3, pressure=1e-2, seed=args.seed)
+        cone = build_model(net3, mu=MU)
+        ids3 = subset(cone, args.contacts3d, args.seed)
+        case_rows, ref3 = run_case("3d-frictional", cone, ids3, "clarabel", log)
+        rows += case_rows
+        rows += run_pyramids("3d-frictional", net3, ids3, ref3, log, facets)
     df = save()
     plot(df, args.out / "speed_vs_error.png")
+    if samples:
+        if net2 is None:
+            net2 = jammed(args.n, 2, pressure=1e-2, seed=args.seed)
+            free = build_model(net2)
+        sampled = pd.DataFrame(run_sampled("2d-frictionless", free, samples, args.seed, log), columns=SAMPLED_COLUMNS)
+        sampled.to_csv(args.out / "sampled_eta.csv", index=False)
+        plot_sampled(sampled, args.out / "sampled_eta.png")
     with pd.option_context("display.width", 200, "display.max_columns", 20):
         print(df.to_string(index=False))
     return 0

@@ -107,7 +107,8 @@ def test_simplex_optima_are_proven_by_their_own_duals():
         for sense in (-1.0, 1.0):
             c = np.zeros(model.n_vars)
             c[k] = sense
-            assert 0.0 <= minimize(session, c).gap <= 1e-9
+            # multipliers from the basis prove the vertex to rounding: the gap is ~1e-13 either side of 0
+            assert -1e-12 <= minimize(session, c).gap <= 1e-9
     result = bounds(model, exact=True, backend="highs")
     # every bound's interval (repaired vertex to its weak-duality certificate) closes to ~1e-8 <f>
     # (1.1e-8 measured on one run, the repair's shift included: two threads meet the vertices in any order)
@@ -177,3 +178,19 @@ def test_split_formulation_is_refused_where_it_does_not_apply():
     with pytest.raises(ModelError, match="formulation must be"):
         get_backend("clarabel").open(frictionless, SolverOptions(formulation="pq"))
     assert clarabel_backend.split_map(build_model(fcc(2), mu=0.5)) is None  # 3D cones
+
+
+def test_highs_multipliers_are_recomputed_from_the_basis_when_they_are_not_dual_feasible():
+    """HiGHS's multipliers are dual feasible to its tolerance; the basis gives them to rounding."""
+    from fneopt.scenes.jammed import jammed
+
+    model = build_model(jammed(40, 2, pressure=1e-2, seed=2))
+    session = get_backend("highs", model).open(model)
+    c = np.zeros(model.n_vars)
+    c[3] = -1.0
+    outcome = session.minimize(c)
+    noisy = outcome.dual_eq + 1e-7 * np.random.default_rng(0).standard_normal(outcome.dual_eq.size)
+    y = session._basis_duals(c, noisy)
+    reduced = model.A_eq.T @ y + c  # the reduced cost of max -c x: >= 0 for a proof
+    assert reduced.min() >= -1e-12 and np.min(model.A_eq.T @ noisy + c) < -1e-9
+    assert float(model.b_eq @ y) == pytest.approx(-outcome.objective, abs=1e-10)  # it proves the optimum

@@ -21,7 +21,7 @@ def quick(tmp_path_factory):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     out = tmp_path_factory.mktemp("speed_vs_error")
-    assert mod.main(["--quick", "--out", str(out)]) == 0
+    assert mod.main(["--quick", "--samples", "4,8", "--out", str(out)]) == 0
     return mod, out, pd.read_csv(out / "speed_vs_error.csv")
 
 
@@ -75,3 +75,23 @@ def test_certified_bounds_hold(quick):
     assert np.all(certified["certified_bound"] >= certified["max_bound_error_over_f"] - 1e-8)
     fast = df[df["method"] == "fast"]
     assert np.all(fast["certified_bound"] <= mod.FAST_ERROR * (1 + 1e-9))
+
+
+def test_sampled_eta_against_the_full_sweep(quick):
+    mod, out, _ = quick
+    sampled = pd.read_csv(out / "sampled_eta.csv")
+    assert list(sampled.columns) == mod.SAMPLED_COLUMNS and list(sampled["sample"]) == [4, 8]
+    assert (out / "sampled_eta.png").stat().st_size > 0
+    assert np.all(sampled["half_width"] > 0) and np.all(sampled["seconds"] > 0)
+    assert sampled["population_eta"].nunique() == 1  # one full sweep, the population value
+    hit = np.abs(sampled["estimate"] - sampled["population_eta"]) <= sampled["half_width"]
+    assert list(hit) == list(sampled["covered"])
+
+
+def test_bad_case_names_are_refused(capsys):
+    spec = importlib.util.spec_from_file_location("speed_vs_error", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    with pytest.raises(SystemExit):
+        mod.main(["--cases", "2d-frictionles"])
+    assert "--cases: unknown ['2d-frictionles']" in capsys.readouterr().err

@@ -161,3 +161,26 @@ def test_upper_bound_with_proven_maxima_is_valid_and_tighter(jam_model, rng):
             tight = cert.upper_bound(c, y, fn_max=fn_max)
             assert exact["max"].iloc[k] / jam_model.force_scale <= tight * (1 + 1e-12) + 1e-12
             assert tight <= loose * (1 + 1e-12) + 1e-12
+
+
+def test_a_too_loose_ipm_tolerance_is_tightened_for_later_objectives(monkeypatch, jam_model):
+    """The ipm width grows with size at a fixed tolerance: a subset run learns the tolerance it needs.
+
+    With the tolerance factor at 1 (tolerance = the error itself) the first answers are wider than the
+    error; the worker tightens its tolerance and re-solves instead of escalating to the vertex path. A
+    user's tolerance is never changed, and a tightening that does not certify is dropped.
+    """
+    from fneopt.solve import SolverOptions
+    from fneopt.sweep import paths
+
+    ids = jam_model.network.contact_id[:6]
+    monkeypatch.setattr(paths, "IPM_TOLERANCE_FACTOR", 1.0)
+    learned = bounds(jam_model, contacts=ids, workers=1)
+    given = bounds(jam_model, contacts=ids, workers=1, options=SolverOptions(tolerance=ipm_tolerance(ERROR)))
+    assert learned.status == given.status == "certified"
+    # given: 9 of 9 wide answers went on to the vertex path; learned: 1 (one objective still wide, measured)
+    assert 2 * learned.n_solves["exact"] < given.n_solves["exact"]
+    monkeypatch.setattr(paths, "IPM_TOLERANCE_RANGE", (1e-7, 1e-5))  # a floor that cannot certify
+    in_vain = bounds(jam_model, contacts=ids, workers=1)
+    assert in_vain.status == "certified" and in_vain.n_solves["exact"] > 0
+    assert in_vain.n_solves["ipm"] == given.n_solves["ipm"] + 1  # one retune, then the worker keeps to its own

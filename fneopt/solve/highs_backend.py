@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from fneopt.errors import ModelError, UnsupportedProblemError
 from fneopt.model import ForceModel
@@ -45,6 +46,10 @@ STATUS_TABLE: dict[str, Status] = {
 
 PRIMAL_SIMPLEX = 4
 DUAL_SIMPLEX = 1
+#: HiGHS's own multipliers are recomputed from the basis when a reduced cost has the wrong sign beyond this
+#: (scaled): they are dual feasible only to its tolerance (1e-10), which the certificate pays times the
+#: force bound of every such contact (2e-6 <f> at 22420 contacts; the basis's own: ~1e-12 where it is optimal)
+BASIS_DUALS_FROM = 1e-13
 
 
 def _new_quiet_highs():
@@ -135,6 +140,8 @@ class HighsSession(Session):
             x = np.array(solution.col_value)
             # HiGHS row duals price the rows of min c @ x; the certificate of max (-c) @ x uses their negatives
             duals = -np.asarray(solution.row_dual, dtype=float) if solution.dual_valid else None
+            if duals is not None and self.model.G.shape[0] == 0:
+                duals = self._basis_duals(np.asarray(c, dtype=float), duals)
             return Outcome(status, raw, x, float(h.getInfo().objective_function_value), iters, seconds,
                            dual_eq=None if duals is None else duals[: self._n_eq],
                            dual_ineq=None if duals is None else duals[self._n_eq:])
@@ -147,6 +154,37 @@ class HighsSession(Session):
             except Exception:  # noqa: BLE001 - the certificate is a courtesy for the message
                 farkas = None
         return Outcome(status, raw, None, float("nan"), iters, seconds, farkas)
+
+    def _basis_duals(self, c: np.ndarray, duals: np.ndarray) -> np.ndarray:
+        """Multipliers ``y`` of ``max -c x`` solved from the basis, ``B^T y = -c_B`` (one sparse LU, refined),
+        when they are more nearly dual feasible than HiGHS's ``duals`` (equality rows only; basic rows
+        enter as their slack columns, so a dependent row keeps a zero multiplier)."""
+
+        def wrong_sign(y: np.ndarray) -> float:
+            reduced = np.asarray(self.model.A_eq.T @ y).ravel() + c  # >= 0 on columns at a finite lower bound
+            free = ~np.isfinite(self.model.lb)
+            return float(max(np.max(-reduced[~free], initial=0.0), np.max(np.abs(reduced[free]), initial=0.0)))
+
+        before = wrong_sign(duals)
+        basis = self._h.getBasis()
+        if before <= BASIS_DUALS_FROM or not basis.valid:
+            return duals
+        basic = int(self._highspy.HighsBasisStatus.kBasic)
+        cols = np.flatnonzero(np.array([int(v) for v in basis.col_status]) == basic)
+        rows = np.flatnonzero(np.array([int(v) for v in basis.row_status]) == basic)
+        A = self.model.A_eq.tocsc()
+        B = sp.hstack([A[:, cols], sp.identity(A.shape[0], format="csc")[:, rows]], format="csc")
+        if B.shape[1] != B.shape[0]:
+            return duals
+        rhs = -np.concatenate([c[cols], np.zeros(rows.size)])
+        try:
+            lu = spla.splu(B.T.tocsc())
+        except RuntimeError:  # a singular basis matrix (HiGHS's would not be): keep its multipliers
+            return duals
+        y = lu.solve(rhs)
+        for _ in range(2):
+            y = y + lu.solve(rhs - B.T @ y)
+        return y if np.all(np.isfinite(y)) and wrong_sign(y) < before else duals
 
     def face(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The optimal face of the last solve, from its basis: rows of ``G`` and columns at their bound.

@@ -436,8 +436,9 @@ class _Sweep:
         self.deferred = []
         with chunk_runner(model, self.cert, settings, self.n_workers, self.scheduler, self.dask, self.store, bar,
                           self.chunk_size) as run:
-            # 1. maxima (and tangential minima); answers wider than the error wait for the maxima
-            for chunk in run(first, Stage("first", defer=len(self.paths) > 1)):
+            # 1. maxima (and tangential minima); answers wider than the error wait for the maxima (a subset's
+            # few maxima cannot narrow them: it escalates at once)
+            for chunk in run(first, Stage("first", defer=len(self.paths) > 1 and not refine)):
                 self._absorb(chunk)
             fn_max = self._proven_maxima()
             wide: list[tuple[int, int]] = []

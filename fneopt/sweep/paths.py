@@ -23,7 +23,10 @@ than the requested error:
 Measured on a 2D frictionless jammed packing (N = 1500, 3337 variables, this machine), per LP:
 Clarabel at 1e-8 took 21 iterations and left certified intervals up to 4.7e-5 <f> (its point
 6.6e-6 off the vertex value); at 1e-9, 23 iterations and 4.2e-6; at 1e-10, 24 iterations and
-1.1e-7; the certificate itself costs ~4 ms. Hence ``IPM_TOLERANCE_FACTOR = 5000``.
+1.1e-7; the certificate itself costs ~4 ms. Hence ``IPM_TOLERANCE_FACTOR = 5000``. The width at a
+given tolerance grows with size (the multipliers' wrong-sign reduced costs, ~1e-9 at 22420 contacts, are
+paid times the stress-trace weight of the whole packing), so an answer wider than the error tightens the
+``ipm`` tolerance of that worker for every later objective (unless the user set one).
 """
 
 from __future__ import annotations
@@ -44,6 +47,8 @@ IPM_TOLERANCE_FACTOR = 5000.0
 IPM_TOLERANCE_RANGE = (1e-12, 1e-5)
 #: the ``ipm-tight`` path's tolerance is the first one divided by this
 TIGHT_FACTOR = 100.0
+#: a too-wide ``ipm`` answer scales the tolerance by this times error / width (the width is noisy in it)
+RETUNE_MARGIN = 0.3
 #: OSQP's eps on the ``admm`` path unless ``SolverOptions.tolerance`` says otherwise
 ADMM_TOLERANCE = 1e-4
 #: OSQP iteration cap unless ``SolverOptions.max_iter`` is given (the certificates need no convergence)
@@ -182,6 +187,11 @@ class ObjectiveSolver:
         #: proven maxima of the scaled normal forces used by the certificates (None: the box's alone)
         self.fn_max: np.ndarray | None = None
         self._sessions: dict[int, object] = {}
+        #: the ``ipm`` tolerance learned from answers wider than the error (None: from the error alone)
+        self._ipm_tolerance: float | None = None
+        self._retune_failed = False
+        #: later paths that neither certified nor narrowed an answer here: skipped once an answer exists
+        self._in_vain: set[int] = set()
 
     def _session(self, path: int):
         if path in self._sessions:
@@ -191,7 +201,7 @@ class ObjectiveSolver:
         given = user.tolerance if first else None
         limits = dict(max_iter=user.max_iter, time_limit=user.time_limit)
         if name in ("ipm", "ipm-tight"):
-            tol = given if given is not None else ipm_tolerance(self.settings.error)
+            tol = given if given is not None else (self._ipm_tolerance or ipm_tolerance(self.settings.error))
             if name == "ipm-tight":
                 tol = max(tol / TIGHT_FACTOR, IPM_TOLERANCE_RANGE[0])
             # the ipm path skips Clarabel's iterative refinement on frictionless LPs (20% faster per solve;
@@ -238,8 +248,14 @@ class ObjectiveSolver:
         status = "no usable point"
         best = None
         for path in paths:
+            if path in self._in_vain and best is not None:
+                continue
             answer = self._attempt(path, c, sense)
             solves[path] += 1
+            retry = None if defer else self._retuned(path, c, sense, answer)
+            if retry is not None:
+                answer = retry
+                solves[path] += 1
             if isinstance(answer, str):
                 status = answer
                 tried.append(f"{PATHS[path]}: {answer}")
@@ -248,6 +264,8 @@ class ObjectiveSolver:
             done = answer.x is None or width <= self.settings.error
             if defer and path == routed[0] and not done and path != paths[-1]:
                 return Answer(answer.lower, answer.upper, answer.x, path, solves, answer.residuals, answer.duals)
+            if best is not None and PATHS[path] == "ipm-tight" and not (done or width < best.width):
+                self._in_vain.add(path)  # the last resort of thin polytopes; at large sizes it loses to the vertex
             if best is None or width < best.width:  # NaN widths never replace an answer
                 best = answer
             if done:
@@ -267,6 +285,26 @@ class ObjectiveSolver:
             return Answer(best.lower, best.upper, best.x, best.path, solves, best.residuals)
         raise SolverError("/".join(PATHS[p] for p in paths), status, f"no path solved {sense} of an objective: "
                           + "; ".join(tried))
+
+    def _retuned(self, path: int, c: np.ndarray, sense: str, answer: Answer | str) -> Answer | str | None:
+        """A too-wide ``ipm`` answer again at a tolerance tightened by error / width; the tolerance is kept for
+        this worker's later objectives if that certifies, else dropped for good (None: no retune tried)."""
+        error, before = self.settings.error, self._ipm_tolerance
+        if (PATHS[path] != "ipm" or isinstance(answer, str) or self.settings.options.tolerance is not None
+                or self._retune_failed or not np.isfinite(answer.width) or answer.width <= error):
+            return None
+        tol = before or ipm_tolerance(error)
+        self._ipm_tolerance = max(IPM_TOLERANCE_RANGE[0], tol * RETUNE_MARGIN * error / answer.width)
+        if self._ipm_tolerance > tol / 2:
+            self._ipm_tolerance = before
+            return None
+        self._sessions.pop(path, None)
+        retry = self._attempt(path, c, sense)
+        if isinstance(retry, str) or not retry.width <= error:
+            self._ipm_tolerance, self._retune_failed = before, True  # the floor of this size is above the error
+            self._sessions.pop(path, None)
+            return answer if isinstance(retry, str) or not retry.width < answer.width else retry
+        return retry
 
     def _attempt(self, path: int, c: np.ndarray, sense: str) -> Answer | str:
         """One path's certified answer, or why it has none (the solver's status)."""
