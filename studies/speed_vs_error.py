@@ -194,9 +194,11 @@ def plot_sampled(df: pd.DataFrame, path: Path) -> None:
         for _, r in grp.iterrows():
             ax.annotate(f"K={int(r['sample'])}", (r["seconds"], r["relative_half_width"]), fontsize=7,
                         xytext=(3, 3), textcoords="offset points")
+        actual = np.abs(grp["estimate"] - grp["population_eta"]) / np.abs(grp["population_eta"])
+        ax.loglog(grp["seconds"], np.maximum(actual, 1e-16), "x--", label=f"{case}, |estimate - full| / full")
         ax.axvline(float(grp["full_seconds"].iloc[0]), color="grey", ls=":", label=f"{case}, full sweep")
     ax.set_xlabel("seconds")
-    ax.set_ylabel("95% half-width of <eta> / <eta>")
+    ax.set_ylabel("relative 95% half-width of <eta> (o), actual error (x)")
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
