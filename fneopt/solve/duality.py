@@ -45,7 +45,6 @@ EPS = float(np.finfo(float).eps)
 ROUNDING_FACTOR = 64.0
 
 
-
 @dataclass(frozen=True, eq=False)
 class VariableBox:
     """Bounds on every scaled variable implied by the model itself.
@@ -187,7 +186,6 @@ def _box(model, fn_max, rho, weights, row, rhs, eff, source) -> VariableBox:
     lower = np.concatenate([np.zeros(model.n_contacts)] + [-reach] * model.n_tangential)
     upper = np.concatenate([fn_max] + [reach] * model.n_tangential)
     return VariableBox(fn_max, lower, upper, weights, row, rhs, eff, source)
-
 
 
 def _as_rows(a, n: int | None = None) -> tuple[np.ndarray, bool]:

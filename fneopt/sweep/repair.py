@@ -29,7 +29,6 @@ IMPLICIT_SLACK = 1e-9
 FACE_FRACTION = 0.1
 
 
-
 @dataclass(frozen=True, eq=False)
 class InteriorPoint:
     """A strictly interior point (relative to the implicit equalities) for :func:`repair`.
@@ -272,7 +271,6 @@ def repair(model: ForceModel, x: np.ndarray, interior: InteriorPoint, projector:
             raise VerificationError(f"repaired point {k} has residuals {res.as_dict()} above 1e-9")
         out.append(Repaired(Xr[k], float(theta[k]), float(np.max(np.abs(Xr[k] - X[k]), initial=0.0)), res))
     return out[0] if single else out
-
 
 
 class Certifier:
