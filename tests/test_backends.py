@@ -194,3 +194,31 @@ def test_highs_multipliers_are_recomputed_from_the_basis_when_they_are_not_dual_
     reduced = model.A_eq.T @ y + c  # the reduced cost of max -c x: >= 0 for a proof
     assert reduced.min() >= -1e-12 and np.min(model.A_eq.T @ noisy + c) < -1e-9
     assert float(model.b_eq @ y) == pytest.approx(-outcome.objective, abs=1e-10)  # it proves the optimum
+
+
+def test_exact_pivots_reach_the_optimum_of_another_objective_from_a_feasible_basis():
+    """The floating-point pivots are a primal simplex: from the optimal basis of one objective (primal
+    feasible for any other) they reach the optimum of a second one, proven by its multipliers."""
+    from fneopt.scenes.jammed import jammed
+
+    model = build_model(jammed(40, 2, pressure=1e-2, seed=2))
+    session = get_backend("highs", model).open(model)
+    c1, c2 = np.zeros(model.n_vars), np.zeros(model.n_vars)
+    c1[3], c2[11] = -1.0, -1.0
+    session.minimize(c1)
+    basis = session._h.getBasis()
+    basic = int(highspy.HighsBasisStatus.kBasic)
+    cols = np.flatnonzero(np.array([int(v) for v in basis.col_status]) == basic)
+    rows = np.flatnonzero(np.array([int(v) for v in basis.row_status]) == basic)
+    A = model.A_eq.tocsc()
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    B = sp.hstack([A[:, cols], sp.identity(A.shape[0], format="csc")[:, rows]], format="csc")
+    cost = -np.concatenate([c2[cols], np.zeros(rows.size)])
+    start = spla.splu(B).solve(cost, trans="T")
+    assert np.min(A.T @ start + c2) < -1e-6  # not optimal for c2
+    y = highs_backend._exact_pivots(A, model.b_eq, c2, np.concatenate([cols, A.shape[1] + rows]), cost, spla.splu(B))
+    assert np.min(A.T @ y + c2) >= -1e-12
+    optimum = get_backend("highs", model).open(model).minimize(c2).objective
+    assert float(model.b_eq @ y) == pytest.approx(-optimum, abs=1e-9)  # weak duality closes: y proves the optimum

@@ -50,6 +50,11 @@ DUAL_SIMPLEX = 1
 #: (scaled): they are dual feasible only to its tolerance (1e-10), which the certificate pays times the
 #: force bound of every such contact (2e-6 <f> at 22420 contacts; the basis's own: ~1e-12 where it is optimal)
 BASIS_DUALS_FROM = 1e-13
+#: at most this many floating-point simplex pivots on that basis when some reduced cost is still of the wrong sign
+#: (HiGHS stops at its 1e-10 tolerance: 3-14 pivots took a 22420-contact vertex from 2e-6 to 2e-11 <f>)
+MAX_EXACT_PIVOTS = 100
+#: smallest entry of the entering column (in the basis) that may leave the basis
+PIVOT_TOLERANCE = 1e-7
 
 
 def _new_quiet_highs():
@@ -178,12 +183,17 @@ class HighsSession(Session):
             return duals
         rhs = -np.concatenate([c[cols], np.zeros(rows.size)])
         try:
-            lu = spla.splu(B.T.tocsc())
+            lu = spla.splu(B)
         except RuntimeError:  # a singular basis matrix (HiGHS's would not be): keep its multipliers
             return duals
-        y = lu.solve(rhs)
+        y = lu.solve(rhs, trans="T")
         for _ in range(2):
-            y = y + lu.solve(rhs - B.T @ y)
+            y = y + lu.solve(rhs - B.T @ y, trans="T")
+        plain = np.all(self.model.lb == 0) and np.all(np.isinf(self.model.ub))
+        if plain and np.all(np.isfinite(y)) and wrong_sign(y) > BASIS_DUALS_FROM:
+            order = np.concatenate([cols, A.shape[1] + rows])
+            pivoted = _exact_pivots(A, self.model.b_eq, c, order, rhs, lu)
+            y = pivoted if wrong_sign(pivoted) < wrong_sign(y) else y
         return y if np.all(np.isfinite(y)) and wrong_sign(y) < before else duals
 
     def face(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -210,6 +220,52 @@ class HighsSession(Session):
         self._h.clearSolver()
         self._h.setOptionValue("simplex_strategy", 0)
         self._solved_once = False
+
+
+def _exact_pivots(A: sp.csc_matrix, b: np.ndarray, c: np.ndarray, basis: np.ndarray, cost: np.ndarray, lu
+                  ) -> np.ndarray:
+    """Primal simplex pivots of ``min c x, A x = b, x >= 0`` from an optimal-to-tolerance basis, until every
+    reduced cost is >= -BASIS_DUALS_FROM or :data:`MAX_EXACT_PIVOTS`; returns the multipliers ``y`` of
+    ``max -c x`` (``B^T y = -c_B``). ``basis`` lists the basic columns (``>= n``: the slack of row ``k - n``, fixed
+    at 0), ``lu`` factorises their matrix; each pivot is a product-form update (one eta vector), not a new LU.
+    """
+    n = A.shape[1]
+    basis, cost, etas = basis.copy(), cost.copy(), []
+
+    def ftran(v: np.ndarray) -> np.ndarray:  # B^-1 v
+        u = lu.solve(v)
+        for p, w in etas:
+            u_p = u[p] / w[p]
+            u -= u_p * w
+            u[p] = u_p
+        return u
+
+    def btran(g: np.ndarray) -> np.ndarray:  # B^-T g
+        g = g.copy()
+        for p, w in reversed(etas):
+            g[p] = (g[p] - w @ g + w[p] * g[p]) / w[p]
+        return lu.solve(g, trans="T")
+
+    x = np.maximum(ftran(np.asarray(b, dtype=float)), 0.0)
+    y = btran(cost)
+    for _ in range(MAX_EXACT_PIVOTS):
+        reduced = np.asarray(A.T @ y).ravel() + c
+        j = int(np.argmin(reduced))
+        if reduced[j] >= -BASIS_DUALS_FROM:
+            break
+        w = ftran(A[:, j].toarray().ravel())
+        slack = basis >= n
+        can = np.where(slack, np.abs(w) > PIVOT_TOLERANCE, w > PIVOT_TOLERANCE)
+        if not can.any():  # an unbounded direction cannot occur at an optimum to tolerance: stop
+            break
+        step = np.full(basis.size, np.inf)
+        step[can] = np.where(slack[can], 0.0, x[can] / np.where(slack[can], 1.0, w[can]))
+        p = int(np.argmin(step))
+        x = np.maximum(x - step[p] * w, 0.0)
+        x[p], basis[p], cost[p] = step[p], j, -c[j]
+        etas.append((p, w))
+        y = btran(cost)
+    return y
 
 
 class HighsBackend(Backend):
