@@ -165,6 +165,21 @@ def run_case(case: str, model, ids: np.ndarray, reference: str, log) -> tuple[li
     return rows, ref
 
 
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    _pyplot().close(fig)
+
+
 def run_sampled(case: str, model, samples: Sequence[int], seed: int, log) -> list[dict[str, Any]]:
     """Sampled <eta> for each sample size, against the <eta> of a full sweep (one worker each)."""
     from fneopt.sweep import bounds
@@ -183,12 +198,7 @@ def run_sampled(case: str, model, samples: Sequence[int], seed: int, log) -> lis
 
 
 def plot_sampled(df: pd.DataFrame, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5.2, 4.4))
+    fig, ax = _pyplot().subplots(figsize=(5.2, 4.4))
     for case, grp in df.groupby("case", sort=False):
         ax.loglog(grp["seconds"], grp["relative_half_width"], "o-", label=f"{case}, sampled")
         for _, r in grp.iterrows():
@@ -200,9 +210,7 @@ def plot_sampled(df: pd.DataFrame, path: Path) -> None:
     ax.set_xlabel("seconds")
     ax.set_ylabel("relative 95% half-width of <eta> (o), actual error (x)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _list(text: str, kind=str) -> list:
@@ -235,13 +243,8 @@ def subset(model, count: int, seed: int) -> np.ndarray:
 
 
 def plot(df: pd.DataFrame, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     cases = list(dict.fromkeys(df["case"]))
-    fig, axes = plt.subplots(1, len(cases), figsize=(5.2 * len(cases), 4.4), squeeze=False)
+    fig, axes = _pyplot().subplots(1, len(cases), figsize=(5.2 * len(cases), 4.4), squeeze=False)
     floor = 1e-16
     for ax, case in zip(axes[0], cases):
         sub = df[df["case"] == case]
@@ -258,9 +261,7 @@ def plot(df: pd.DataFrame, path: Path) -> None:
         ax.set_xlabel("seconds")
         ax.set_ylabel("max |bound error| / <f> (x: certified bound)")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
