@@ -14,7 +14,8 @@ seeded random subset of contacts (every component):
   backend="osqp")`` at its default tolerances (ADMM; what it leaves wider than the error goes on
   to Clarabel, then to the crossover).
 - ``3d-frictional`` (``--n3`` spheres, mu = 0.5): the reference is Clarabel at 1e-10 on the exact
-  cone, certified to 1e-8 <f>. Methods: Clarabel at 1e-4, 1e-6, 1e-8 (alone, as above); the
+  cone, asked for 1e-8 <f> (its row's certified_bound says what it reached: 5.2e-7 at 500 spheres).
+  Methods: Clarabel at 1e-4, 1e-6, 1e-8 (alone, as above); the
   fast mode, ``bounds(error=1e-3)`` (Clarabel: OSQP takes no cones); and inscribed k-facet
   pyramids (k = 4, 8, 16, 32), LPs solved by Clarabel at 1e-10 (warm dual simplex took 200 s for
   k = 4 here), whose error is that of the approximation.
