@@ -206,15 +206,10 @@ def test_exact_pivots_reach_the_optimum_of_another_objective_from_a_feasible_bas
     c1, c2 = np.zeros(model.n_vars), np.zeros(model.n_vars)
     c1[3], c2[11] = -1.0, -1.0
     session.minimize(c1)
-    basis = session._h.getBasis()
-    basic = int(highspy.HighsBasisStatus.kBasic)
-    cols = np.flatnonzero(np.array([int(v) for v in basis.col_status]) == basic)
-    rows = np.flatnonzero(np.array([int(v) for v in basis.row_status]) == basic)
-    A = model.A_eq.tocsc()
-    import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    B = sp.hstack([A[:, cols], sp.identity(A.shape[0], format="csc")[:, rows]], format="csc")
+    cols, rows, B = session.basis_matrix()
+    A = model.A_eq.tocsc()
     cost = -np.concatenate([c2[cols], np.zeros(rows.size)])
     start = spla.splu(B).solve(cost, trans="T")
     assert np.min(A.T @ start + c2) < -1e-6  # not optimal for c2

@@ -171,16 +171,11 @@ class HighsSession(Session):
             return float(max(np.max(-reduced[~free], initial=0.0), np.max(np.abs(reduced[free]), initial=0.0)))
 
         before = wrong_sign(duals)
-        basis = self._h.getBasis()
-        if before <= BASIS_DUALS_FROM or not basis.valid:
+        found = self.basis_matrix() if before > BASIS_DUALS_FROM else None
+        if found is None:
             return duals
-        basic = int(self._highspy.HighsBasisStatus.kBasic)
-        cols = np.flatnonzero(np.array([int(v) for v in basis.col_status]) == basic)
-        rows = np.flatnonzero(np.array([int(v) for v in basis.row_status]) == basic)
+        cols, rows, B = found
         A = self.model.A_eq.tocsc()
-        B = sp.hstack([A[:, cols], sp.identity(A.shape[0], format="csc")[:, rows]], format="csc")
-        if B.shape[1] != B.shape[0]:
-            return duals
         rhs = -np.concatenate([c[cols], np.zeros(rows.size)])
         try:
             lu = spla.splu(B)
@@ -189,12 +184,28 @@ class HighsSession(Session):
         y = lu.solve(rhs, trans="T")
         for _ in range(2):
             y = y + lu.solve(rhs - B.T @ y, trans="T")
+        if not np.all(np.isfinite(y)):
+            return duals
+        after = wrong_sign(y)
         plain = np.all(self.model.lb == 0) and np.all(np.isinf(self.model.ub))
-        if plain and np.all(np.isfinite(y)) and wrong_sign(y) > BASIS_DUALS_FROM:
-            order = np.concatenate([cols, A.shape[1] + rows])
-            pivoted = _exact_pivots(A, self.model.b_eq, c, order, rhs, lu)
-            y = pivoted if wrong_sign(pivoted) < wrong_sign(y) else y
-        return y if np.all(np.isfinite(y)) and wrong_sign(y) < before else duals
+        if plain and after > BASIS_DUALS_FROM:
+            pivoted = _exact_pivots(A, self.model.b_eq, c, np.concatenate([cols, A.shape[1] + rows]), rhs, lu)
+            pivoted_sign = wrong_sign(pivoted)
+            y, after = (pivoted, pivoted_sign) if pivoted_sign < after else (y, after)
+        return y if after < before else duals
+
+    def basis_matrix(self) -> tuple[np.ndarray, np.ndarray, sp.csc_matrix] | None:
+        """The last solve's basis over the equality rows: basic columns, basic rows (as their slack columns)
+        and the square matrix ``[A_eq[:, cols], I[:, rows]]``; None without a valid square basis."""
+        basis = self._h.getBasis()
+        if not basis.valid:
+            return None
+        basic = int(self._highspy.HighsBasisStatus.kBasic)
+        cols = np.flatnonzero(np.array([int(v) for v in basis.col_status]) == basic)
+        rows = np.flatnonzero(np.array([int(v) for v in basis.row_status][: self._n_eq]) == basic)
+        A = self.model.A_eq.tocsc()
+        B = sp.hstack([A[:, cols], sp.identity(A.shape[0], format="csc")[:, rows]], format="csc")
+        return (cols, rows, B) if B.shape[0] == B.shape[1] else None
 
     def face(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The optimal face of the last solve, from its basis: rows of ``G`` and columns at their bound.
