@@ -8,11 +8,17 @@
   DEM's balanced network (a constant of the packing, so the interval is exact for the sample
   mean). Given by component: ``n``, ``t`` (the tangential components: one in 2D, two in 3D,
   averaged per contact) and ``all`` (every component of a contact, averaged per contact).
+- ``eta3_*_midrange``: the seed's normalisation, the mean over contact components of
+  ``(max - min) / ((max + min) / 2)`` (components whose midrange is below 1e-9 <f_n> are left out:
+  a tangential component with symmetric bounds has midrange ~0).
 - ``eta_1``, ``eta_2`` (uniform samples, :mod:`fneopt.sampling.statistics`):
   ``eta_1 = sqrt(sum_k Var f_k) / ||<F>||`` and ``eta_2 = <||F_a - F_b||> / ||<F>||`` over every
-  component of the load-bearing contacts, from hit-and-run chains run until every variable has a
-  bulk ESS of at least ``ess`` and an R-hat below ``rhat`` (or a step budget, burn-in included, is
-  spent: the row says which criterion failed); not run above :data:`DIM_CAP` dimensions.
+  component of the load-bearing contacts, from chains (:func:`fneopt.sampling.sampler.sample`,
+  the local or dense walk that ``method='auto'`` picks) run until every variable has a bulk ESS of
+  at least ``ess`` and an R-hat below ``rhat``, or until ``time_limit`` seconds of sampling are
+  spent: the row says which criterion failed and what was reached (smallest ESS, largest R-hat),
+  and ``eta_1_se`` is the standard error of eta_1 from the ESS of its own trace (the sum of
+  squared deviations), which mixes faster than the slowest single force.
 """
 
 from __future__ import annotations
@@ -26,12 +32,6 @@ import numpy as np
 LEVEL = 0.95
 #: table rows with bounds (not pruned rattlers, not unbounded)
 BOUNDED = ("certified", "uncertified")
-#: largest ensemble dimension the chains are run for. Measured here (2D jammed N = 1000, mu = 0.3,
-#: dimension 1117): 2e7 coordinate hit-and-run steps gave a smallest bulk ESS of 5 (R-hat 2.2), and
-#: Dikin rounding 5 after 4e6 steps: the autocorrelation time is ~3 dim^2 steps, so ESS 200 needs
-#: ~600 dim^2 steps; within a budget of a few million steps that is dim <= ~60-100. Above this cap
-#: the row says the chains were not run, rather than holding numbers from unmixed chains.
-DIM_CAP = 200
 
 
 def mean_interval(values: np.ndarray, population: int) -> tuple[float, float]:
@@ -80,6 +80,10 @@ def eta3_from_bounds(model: Any, sample: int, seed: int, mean_fn: float, *, erro
     mid = 0.5 * (normal["min"] + normal["max"])
     live = mid > 1e-9 * mean_fn
     out["eta3_n_midrange"] = float(((normal["max"] - normal["min"])[live] / mid[live]).mean()) if live.any() else np.nan
+    mid_all = 0.5 * (table["min"] + table["max"])
+    live_all = mid_all.abs() > 1e-9 * mean_fn
+    out["eta3_all_midrange"] = (float(((table["max"] - table["min"])[live_all] / mid_all[live_all].abs()).mean())
+                                if live_all.any() else np.nan)
     out.update({
         "eta3_sampled_contacts": int(result.sampled.sampled), "eta3_population": int(population),
         "eta3_status": result.status, "eta3_error": result.error,
@@ -90,13 +94,15 @@ def eta3_from_bounds(model: Any, sample: int, seed: int, mean_fn: float, *, erro
     return out, result.table
 
 
-def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, step_budget: float,
+def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, time_limit: float,
                      chains: int = 4) -> dict[str, Any]:
-    """eta_1 and eta_2 from chains run to ``ess`` / ``rhat`` within ``step_budget`` steps (all chains).
+    """eta_1 and eta_2 from chains run to ``ess`` / ``rhat`` within ``time_limit`` seconds of sampling.
 
-    The budget caps the run deterministically (steps, not seconds): a rerun on a slower machine
-    gives the same draws. Returns the measures, the smallest bulk ESS and largest R-hat over every
-    force variable, the ESS / R-hat of the eta_1 statistic's own trace, and ``sampler_ok``.
+    A chain that mixes stops at the target; one that does not stops at the time limit, so its
+    draws (not its seed) depend on the machine's speed: the row records the steps taken. Returns
+    the measures, the smallest bulk ESS and largest R-hat over every force variable, the ESS /
+    R-hat of the eta_1 statistic's own trace and the standard error of eta_1 it gives, and
+    ``sampler_ok``.
     """
     from fneopt.errors import FneoptError
     from fneopt.polytope import reduce
@@ -104,7 +110,8 @@ def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, step_bud
     from fneopt.sampling.diagnostics import ess_bulk_and_rhat
     from fneopt.sampling.sampler import sample
 
-    out: dict[str, Any] = {"eta_1": np.nan, "eta_2": np.nan, "sampler_min_ess": np.nan, "sampler_max_rhat": np.nan,
+    out: dict[str, Any] = {"eta_1": np.nan, "eta_1_se": np.nan, "eta_2": np.nan,
+                           "sampler_min_ess": np.nan, "sampler_max_rhat": np.nan,
                            "eta_1_trace_ess": np.nan, "eta_1_trace_rhat": np.nan, "sampler_draws": 0,
                            "sampler_steps": 0, "sampler_dim": 0, "sampler_seconds": 0.0, "sampler_ok": False,
                            "sampler": ""}
@@ -115,17 +122,10 @@ def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, step_bud
             if poly.dim == 0:
                 out.update(eta_1=0.0, eta_2=0.0, sampler_ok=True, sampler="single point: the ensemble is one network")
                 return out
-            if poly.dim > DIM_CAP:
-                out.update(sampler_dim=int(poly.dim), sampler=f"not run: dimension {poly.dim} > {DIM_CAP} (ESS {ess:g} "
-                           f"would need ~{600 * poly.dim ** 2:.1e} steps, budget {step_budget:.1e})")
-                return out
-            # the budget binds, whatever ess asks; a tenth of it is burn-in
-            max_samples = max(int(0.9 * step_budget // poly.dim), 2 * chains)
-            burn_in = max(int(0.1 * step_budget / chains), 10 * poly.dim)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                res = sample(model, seed=seed, chains=chains, ess=ess, rhat_limit=rhat, max_samples=max_samples,
-                             burn_in=burn_in, reduced=poly, warn=False, threads=1, solver=solver)
+                res = sample(model, seed=seed, chains=chains, ess=ess, rhat_limit=rhat, time_limit=time_limit,
+                             reduced=poly, warn=False, threads=1, solver=solver)
             break
         except FneoptError as exc:
             error = f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
@@ -139,15 +139,19 @@ def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, step_bud
     trace = np.sum((comps - comps.mean(axis=0)) ** 2, axis=1)
     per_chain = np.stack([trace[res.chain == c][:np.min(np.bincount(res.chain))] for c in range(res.n_chains)])
     t_ess, t_rhat = ess_bulk_and_rhat(per_chain[:, :, None])
+    eta_1 = statistics.eta_1(fn, ft)
+    # eta_1 ~ sqrt(mean trace): its relative error is half the trace mean's, sd / mean / sqrt(ESS)
+    spread = float(np.std(trace) / np.mean(trace)) if np.mean(trace) > 0 else 0.0
+    eta_1_se = 0.5 * eta_1 * spread / np.sqrt(t_ess[0]) if t_ess[0] > 0 else np.inf
     failed = [f"min ESS {diag.min_ess:.0f} < {ess:g}"] if not diag.min_ess >= ess else []
     failed += [f"max R-hat {diag.max_rhat:.3f} >= {rhat:g}"] if not diag.max_rhat < rhat else []
     out.update({
-        "eta_1": statistics.eta_1(fn, ft), "eta_2": statistics.eta_2(fn, ft, rng=np.random.default_rng(seed)),
+        "eta_1": eta_1, "eta_1_se": float(eta_1_se), "eta_2": statistics.eta_2(fn, ft, rng=np.random.default_rng(seed)),
         "sampler_min_ess": diag.min_ess, "sampler_max_rhat": diag.max_rhat,
         "eta_1_trace_ess": float(t_ess[0]), "eta_1_trace_rhat": float(t_rhat[0]), "sampler_draws": int(len(fn)),
         "sampler_steps": int(res.steps) * res.n_chains, "sampler_dim": int(poly.dim), "sampler_seconds": res.seconds,
         "sampler_ok": not failed,
-        "sampler": ("ok" if not failed else "step budget spent: " + "; ".join(failed))
+        "sampler": ("ok" if not failed else f"time limit {time_limit:g} s spent: " + "; ".join(failed))
                    + (f" (hull and centre by clarabel after: {first_error})" if first_error else ""),
     })
     return out

@@ -10,9 +10,12 @@ and measures how indeterminate the forces are (:mod:`_eta_measures`):
 
 - ``eta3_*``: <(max - min)> / <f_n> of certified bounds (1e-6 <f>) of K random contacts, by
   component (``n``, ``t``, ``all``), with a 95% interval (finite-population t);
+- ``eta3_*_midrange``: the seed's normalisation, per component (max - min) / ((max + min) / 2),
+  averaged;
 - ``eta_1``, ``eta_2``: relative fluctuation of the force vector and mean distance between two
   uniform samples, over ||<F>||, from chains run to ESS >= 200 and R-hat < 1.05 in every
-  force variable, within a step budget (``sampler`` says which criterion failed, if any);
+  force variable, within a time limit per packing (``sampler`` says which criterion failed and
+  what was reached; ``eta_1_se`` is eta_1's standard error from its own trace);
 - ``z`` (load-bearing: rattlers pruned), ``z_iso`` (2d frictionless, d + 1 frictional),
   ``n_w`` (force variables - rank of the balance rows) against ``n_w_counting`` =
   (1/2)(z - z_iso) d_f N; the DEM forces against the model (``max_violation``,
@@ -23,14 +26,20 @@ PRE 79, 052302, 2009): z falls as mu grows, while indeterminacy first rises (the
 opens) and then falls (fewer contacts), peaking near mu ~ 0.1, and vanishes where packings are
 isostatic (mu -> 0 at low pressure; mu -> infinity with z -> d + 1).
 
-Outputs (OUT): ``eta_vs_mu_runs.csv`` (one row per packing), ``eta_vs_mu.csv`` (mean and standard
-error over seeds per dim and mu), ``eta_vs_mu.png``, ``claims.txt``, ``run.json`` (command and wall
-time of every invocation); ``tasks/`` and ``packings/`` make reruns resume.
+The isostatic ends are tested by a pressure series (2D, mu = 0 and 10, pressures a decade apart,
+2 seeds): eta_3 against z - z_iso as z - z_iso -> 0, fitted by a power law.
+
+Outputs (OUT): ``eta_vs_mu_runs.csv`` (one row per packing, grid and series), ``eta_vs_mu.csv``
+(mean and standard error over seeds per dim and mu), ``eta_vs_pressure.csv`` (the series, per mu
+and pressure), ``eta_vs_mu.png``, ``eta_vs_z.png`` (every measure against z - z_iso),
+``claims.txt``, ``run.json`` (command and wall time of every invocation, written by this
+script); ``tasks/`` and ``packings/`` make reruns resume.
 
 Usage::
 
     python studies/eta_vs_mu.py --out studies/results/eta_vs_mu     # full: 2D n = 1000, 3D n = 500
     python studies/eta_vs_mu.py --quick --out /tmp/eta_quick          # test size: about a minute
+    python studies/eta_vs_mu.py --no-series ...                       # the mu grid only
     python studies/eta_vs_mu.py --dims 2 --mu 0,0.1,1 --seeds 1 ...   # a part of the grid
 """
 
@@ -52,9 +61,10 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the study's own modules, beside this file
 
+from _eta_claims import claims  # noqa: E402
 from _eta_measures import eta3_from_bounds, sampler_measures  # noqa: E402
 from _eta_packings import load_or_make, packing_key  # noqa: E402
-from _eta_report import claims, plot, summarise  # noqa: E402
+from _eta_report import plot, plot_against_z, summarise, summarise_series  # noqa: E402
 
 MU_VALUES: tuple[float, ...] = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0, 10.0)
 QUICK_MU: tuple[float, ...] = (0.0, 0.1, 1.0)
@@ -64,9 +74,14 @@ SIZES = {2: (1000, 48), 3: (500, 24)}
 SAMPLE = {2: (48, 12), 3: (32, 8)}
 #: target pressure (LAMMPS lj units), full and quick; the full one is low enough that z(mu = 0) - 2d < 0.05
 PRESSURE = (0.04, 0.1)
-#: sampler targets of the issue, and the step budget per packing (all chains), full and quick
+#: the pressure series at the isostatic ends (2D): friction coefficients, pressures (full, quick), seeds
+SERIES_MU = (0.0, 10.0)
+SERIES_PRESSURES = ((0.04, 0.004, 0.0004), (0.1, 0.01))
+SERIES_SEEDS = (2, 1)
+#: sampler targets, and the seconds of sampling per packing (full, quick): what fits the study in
+#: 2 hours on 2 cores beside the bounds (chains that reach the targets stop earlier)
 ESS, RHAT = 200.0, 1.05
-STEP_BUDGET = (2e6, 2e6)
+CHAIN_SECONDS = (60.0, 5.0)
 #: certified error of every bound, in units of <f>
 BOUND_ERROR = 1e-6
 
@@ -94,7 +109,7 @@ def run_packing(task: Mapping[str, Any], packings: str | Path) -> dict[str, Any]
     t3 = time.perf_counter()
     outside = _outside(model, net, table, recorded_components(net)) / mean_fn
     sampled = sampler_measures(model, int(task["seed"]), ess=float(task["ess"]), rhat=float(task["rhat"]),
-                               step_budget=float(task["step_budget"]))
+                               time_limit=float(task["chain_seconds"]))
     t4 = time.perf_counter()
     meta = net.metadata
     return {  # task fields (key, mu, seed, ...) are added by the scan
@@ -103,7 +118,7 @@ def run_packing(task: Mapping[str, Any], packings: str | Path) -> dict[str, Any]
         "load_bearing_contacts": space.load_bearing_contacts, "rattlers": space.rattlers,
         "n_w": space.n_w, "n_w_counting": space.n_w_counting, "n_w_method": space.n_w_method,
         "implicit_zero_contacts": len(space.implicit_zero_contacts),
-        "phi": meta.get("phi"), "pressure": meta.get("pressure"), "lammps_cycles": meta.get("cycles_run"),
+        "phi": meta.get("phi"), "measured_pressure": meta.get("pressure"), "lammps_cycles": meta.get("cycles_run"),
         "max_violation": check.max_violation, "balance_correction": correction,
         "ensemble_distance": check.ensemble_distance, "outside": outside,
         "sliding_contacts": check.sliding_contacts, "mean_fn": mean_fn,
@@ -143,21 +158,26 @@ def run_task(task: Mapping[str, Any], packings: str) -> dict[str, Any]:
 
 # ============================================================================ scan
 def make_tasks(mus: Sequence[float], seeds: Sequence[int], dims: Sequence[int], *, quick: bool,
-               sizes: Mapping[int, int], pressure: float) -> list[dict[str, Any]]:
-    """One task per (dim, mu, seed): seed by seed (a run stopped early has covered the whole grid
-    with its first seeds), slowest first within a seed (near-frictionless packings relax slowly).
-    Keys name every parameter, so a changed option is a new task."""
+               sizes: Mapping[int, int], pressure: float, series: bool = True) -> list[dict[str, Any]]:
+    """One task per (dim, mu, seed) of the grid, then the pressure series' own packings (2D, mu in
+    :data:`SERIES_MU`, at pressures other than the grid's). Seed by seed (a run stopped early has
+    covered the whole grid with its first seeds), slowest first within a seed (near-frictionless
+    packings relax slowly). Keys name every parameter, so a changed option is a new task."""
     q = 1 if quick else 0
-    budget = STEP_BUDGET[q]
-    tasks = []
-    for seed in seeds:
-        for mu in sorted(mus):
-            for dim in dims:
-                n, sample = int(sizes[dim]), SAMPLE[dim][q]
-                key = f"{packing_key(dim, n, pressure, mu, seed)}-K{sample}-ess{ESS:g}-b{budget:g}" + ("-q" if quick else "")
-                tasks.append({"key": key, "dim": dim, "n": n, "pressure": pressure, "mu": float(mu), "seed": int(seed),
-                              "quick": quick, "sample": sample, "ess": ESS, "rhat": RHAT, "step_budget": budget})
-    return tasks
+    seconds = CHAIN_SECONDS[q]
+
+    def task(dim: int, mu: float, seed: int, p: float, in_series: bool) -> dict[str, Any]:
+        n, sample = int(sizes[dim]), SAMPLE[dim][q]
+        key = (f"{packing_key(dim, n, p, mu, seed)}-K{sample}-ess{ESS:g}-t{seconds:g}" + ("-q" if quick else ""))
+        return {"key": key, "dim": dim, "n": n, "pressure": p, "mu": float(mu), "seed": int(seed), "quick": quick,
+                "sample": sample, "ess": ESS, "rhat": RHAT, "chain_seconds": seconds, "series": in_series}
+
+    wanted = ({(mu, seed, p) for p in SERIES_PRESSURES[q] for seed in range(1, 1 + SERIES_SEEDS[q])
+               for mu in SERIES_MU} if series and 2 in dims else set())
+    tasks = [task(dim, mu, seed, pressure, dim == 2 and (mu, seed, pressure) in wanted)
+             for seed in seeds for mu in sorted(mus) for dim in dims]
+    have = {(t["mu"], t["seed"], t["pressure"]) for t in tasks if t["dim"] == 2}
+    return tasks + [task(2, mu, seed, p, True) for mu, seed, p in sorted(wanted - have, key=lambda v: (-v[2], v[1], v[0]))]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -170,6 +190,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--mu", default=None, help="comma-separated friction coefficients (default 0 and 1e-3 ... 10)")
     p.add_argument("--n2", type=int, default=None, help="disks per 2D packing (default 1000; quick 48)")
     p.add_argument("--n3", type=int, default=None, help="spheres per 3D packing (default 500; quick 24)")
+    p.add_argument("--no-series", action="store_true",
+                   help="leave out the pressure series at mu = 0 and 10 (2D; pressures 0.04, 0.004, 0.0004, 2 seeds)")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a local cluster)")
     p.add_argument("--workers", type=int, default=2, help="local Dask workers (one task each)")
     p.add_argument("--report-only", action="store_true",
@@ -187,7 +209,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     seeds = range(1, 1 + (args.seeds or (1 if args.quick else 3)))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    tasks = make_tasks(mus, seeds, dims, quick=args.quick, sizes=sizes, pressure=PRESSURE[q])
+    tasks = make_tasks(mus, seeds, dims, quick=args.quick, sizes=sizes, pressure=PRESSURE[q],
+                       series=not args.no_series)
     from fneopt.scan import finished, run_scan
 
     packings = out / "packings"
@@ -204,10 +227,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     done = time.perf_counter()
     failed = runs[runs["error"].fillna("") != ""] if "error" in runs else runs.iloc[:0]
     runs.drop(columns=[c for c in ("traceback",) if c in runs]).to_csv(out / "eta_vs_mu_runs.csv", index=False)
-    summary = summarise(runs)
+    grid_runs = runs[(runs["pressure"] == PRESSURE[q]) & runs["mu"].isin(mus)] if len(runs) else runs
+    summary = summarise(grid_runs)
     summary.to_csv(out / "eta_vs_mu.csv", index=False)
-    plot(summary, runs, out / "eta_vs_mu.png", pressure=PRESSURE[q], sizes=sizes, seeds=len(seeds))
-    text = claims(summary, runs, sorted(set(mus)))
+    series = summarise_series(runs)
+    series.to_csv(out / "eta_vs_pressure.csv", index=False)
+    plot(summary, grid_runs, out / "eta_vs_mu.png", pressure=PRESSURE[q], sizes=sizes, seeds=len(seeds))
+    plot_against_z(runs, out / "eta_vs_z.png")
+    text = claims(summary, grid_runs, sorted(set(mus)), series=runs[runs["series"].astype(bool)] if len(runs) else runs,
+                  bound_error=BOUND_ERROR)
     if missing:
         text += (f"\nPARTIAL: {len(missing)} of {len(tasks)} packings not run yet (rerun without --report-only "
                  f"to finish them): {', '.join(missing)}\n")
@@ -219,7 +247,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(summary[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     print(text)
     print(f"{len(runs)} packings ({len(failed)} failed, {len(missing)} not run yet) in {done - start:.1f} s; "
-          f"wrote {out / 'eta_vs_mu.csv'}, {out / 'eta_vs_mu_runs.csv'}, {out / 'eta_vs_mu.png'}, {out / 'claims.txt'}")
+          f"wrote {out / 'eta_vs_mu.csv'}, {out / 'eta_vs_pressure.csv'}, {out / 'eta_vs_mu_runs.csv'}, "
+          f"{out / 'eta_vs_mu.png'}, {out / 'eta_vs_z.png'}, {out / 'claims.txt'}")
     for _, row in failed.iterrows():
         print(f"  failed {row['key']}: {row['error']}", file=sys.stderr)
     return 1 if len(failed) else 0

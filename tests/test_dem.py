@@ -488,6 +488,8 @@ def test_lammps_packing_errors(tmp_path):
 
     with pytest.raises(ModelError, match="seed"):
         lammps_packing(48, 2, seed=-1)
+    with pytest.raises(ModelError, match="start_pressure"):
+        lammps_packing(48, 2, seed=1, pressure=0.1, start_pressure=0.1)
     with pytest.raises(LammpsError, match="did not finish"):
         lammps_packing(2000, 2, seed=1, timeout=0.5, workdir=tmp_path)
     # the real binary (a child of the lmp script) is gone too: no process left working in tmp_path
@@ -555,8 +557,9 @@ def test_isostatic_frictionless_packing_needs_the_balanced_stress(tmp_path, caps
 
 @needs_lammps
 def test_eta_vs_mu_quick_study(tmp_path):
-    """The study regenerates its CSVs, figure and claims with one command (2D and 3D), every eta_3 is
-    backed by certified bounds, and a rerun resumes: no task or packing is redone."""
+    """The study regenerates its CSVs, figures and claims with one command (2D and 3D, and the pressure
+    series at mu = 0 and 10), every eta_3 is backed by certified bounds, every claim holds or does
+    not, and a rerun resumes: no task or packing is redone."""
     import pandas as pd
 
     script = Path(__file__).resolve().parents[1] / "studies" / "eta_vs_mu.py"
@@ -571,8 +574,9 @@ def test_eta_vs_mu_quick_study(tmp_path):
     assert (runs["outside"] <= runs["ensemble_distance"] + BOUNDS_SLACK).all()
     assert (runs["eta3_status"] == "certified").all() and (runs["eta3_worst_width"] <= 1e-6).all()
     assert (runs["eta3_all_ci"] >= 0).all() and (runs["eta3_sampled_contacts"] <= runs["load_bearing_contacts"]).all()
+    grid = runs[runs["pressure"] == 0.1]
     for dim in (2, 3):
-        rows = runs[runs["dim"] == dim].set_index("mu")
+        rows = grid[grid["dim"] == dim].set_index("mu")
         assert rows.loc[0.0, "eta3_all"] < 1e-6 < rows.loc[0.1, "eta3_all"]
         assert rows.loc[0.1, "z"] < rows.loc[0.0, "z"] and rows.loc[0.0, "z_iso"] == 2 * dim
     # where the ensemble is one network, every measure is 0; elsewhere the chains met the targets
@@ -581,11 +585,19 @@ def test_eta_vs_mu_quick_study(tmp_path):
     assert (runs.loc[~single, "sampler_min_ess"] >= 200).all() and (runs.loc[~single, "sampler_max_rhat"] < 1.05).all()
     assert runs["sampler_ok"].all()
     claims = (tmp_path / "claims.txt").read_text()
-    assert claims.count("## ") == 2 and "eta3_all peaks" in claims and "rigid-grain limit" in claims
-    assert (tmp_path / "eta_vs_mu.png").stat().st_size > 1000
+    assert claims.count("## ") == 3 and "eta3_all (" in claims and "rigid-grain limit" in claims
+    verdicts = [line.split(":")[0] for line in claims.splitlines() if line and not line.startswith(("#", "note"))]
+    assert verdicts and set(verdicts) <= {"HOLDS", "DOES NOT HOLD"}
+    # the series: mu = 0 and 10 at both quick pressures (the decompressed one from 0.1), one seed
+    series = pd.read_csv(tmp_path / "eta_vs_pressure.csv")
+    assert sorted(zip(series["mu"], series["pressure"])) == [(0.0, 0.01), (0.0, 0.1), (10.0, 0.01), (10.0, 0.1)]
+    low = json.loads((tmp_path / "packings" / "d2-n48-p0.01-mu10-s1.json").read_text())["metadata"]
+    assert low["start_pressure"] == 0.1 and 0.05 * 0.01 <= low["pressure"] <= 5 * 0.01
+    for figure in ("eta_vs_mu.png", "eta_vs_z.png"):
+        assert (tmp_path / figure).stat().st_size > 1000
     stamps = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "tasks").glob("*.json")}
     packings = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "packings").glob("*.json")}
-    assert len(stamps) == 6 and len(packings) == 6
+    assert len(stamps) == 9 and len(packings) == 9
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-2000:]
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "tasks").glob("*.json")} == stamps

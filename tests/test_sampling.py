@@ -382,17 +382,20 @@ def test_eta_vs_mu_study_uses_the_library_measures():
     study = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(study)
     model = build_model(triangular(4), mu=0.3)
-    row = study.sampler_measures(model, 5, ess=100, rhat=1.05, step_budget=1e6)
+    # a target reached well within the time limit: the same draws as the library's sampler
+    row = study.sampler_measures(model, 5, ess=100, rhat=1.05, time_limit=120.0)
     poly = reduce(model)
-    res = sample(model, seed=5, chains=4, ess=100, rhat_limit=1.05, max_samples=max(int(0.9e6 // poly.dim), 8),
-                 burn_in=max(int(1e5 / 4), 10 * poly.dim), reduced=poly, warn=False, threads=1)
+    res = sample(model, seed=5, chains=4, ess=100, rhat_limit=1.05, time_limit=120.0, reduced=poly, warn=False,
+                 threads=1)
     assert row["sampler"] == "ok" and row["sampler_ok"]
     assert row["sampler_min_ess"] == pytest.approx(res.diagnostics.min_ess) and row["sampler_min_ess"] >= 100
     assert row["eta_1"] == pytest.approx(st.eta_1(res.fn(), res.ft()), rel=1e-12)
     assert row["eta_2"] == pytest.approx(st.eta_2(res.fn(), res.ft(), rng=np.random.default_rng(5)), rel=1e-12)
-    # a budget too small for the targets: the row keeps the values and says which target failed
-    short = study.sampler_measures(model, 5, ess=1e6, rhat=1.0001, step_budget=2e4)
+    assert 0 < row["eta_1_se"] < 0.1 * row["eta_1"]
+    # a time limit too short for the targets: the row keeps the values and says which target failed
+    short = study.sampler_measures(model, 5, ess=1e6, rhat=1.0001, time_limit=0.5)
     assert not short["sampler_ok"] and "min ESS" in short["sampler"] and np.isfinite(short["eta_1"])
+    assert "time limit" in short["sampler"]
 
 
 @pytest.mark.parametrize("tau", [0.0, 0.2])

@@ -7,7 +7,10 @@ tangential force ``k_t = 500``, Coulomb coefficient ``mu``): random start at pac
 ``phi0``, then cycles of isotropic compression (until the virial pressure exceeds
 ``pressure``; expansion instead while it is above) and relaxation with viscous damping (until the
 kinetic energy per grain is below ``ke``), until a relaxed state has a pressure between ``accept *
-pressure`` and ``upper * pressure``. The final state's
+pressure`` and ``upper * pressure``. With ``start_pressure`` the packing first comes to rest at that higher pressure,
+then at a tenth of it, and so on down to ``pressure``: each stage is reached from the jammed side
+by expansion, where compression from below creeps (near jamming a compression step either leaves
+the packing unjammed at P ~ 0 after relaxation or jumps past the window). The final state's
 contacts and forces are read by :func:`fneopt.io.lammps.read_lammps`.
 
 Units are LAMMPS ``lj``: lengths in small-grain diameters, forces in ``k_n`` x diameter / 1000,
@@ -112,6 +115,7 @@ def lammps_packing(
     cycles: int = 50,
     timeout: float = DEFAULT_TIMEOUT,
     workdir: str | os.PathLike[str] | None = None,
+    start_pressure: float | None = None,
 ) -> Network:
     """Make a periodic frictional packing with LAMMPS and import it with its contact forces.
 
@@ -144,6 +148,11 @@ def lammps_packing(
     workdir
         Folder to run in and keep the files (``grains.dump``, ``contacts.dump``, ``log.lammps``);
         default a temporary folder, removed afterwards.
+    start_pressure
+        Decompression protocol (for low pressures): come to rest at this pressure first (above
+        ``pressure``), then at a tenth of it, ..., down to ``pressure``, each stage within the
+        same ``accept`` / ``upper`` window; ``cycles`` counts the cycles of all stages. None:
+        compress to ``pressure`` directly.
 
     Returns
     -------
@@ -159,13 +168,17 @@ def lammps_packing(
         If LAMMPS is missing, fails, times out or does not converge.
     """
     _check_args(n, dim, mu, pressure, seed, phi0, erate, ke, accept, upper, cycles)
+    if start_pressure is not None and not float(start_pressure) > float(pressure):
+        raise ModelError(f"start_pressure ({start_pressure!r}) must be above pressure ({pressure!r}); "
+                         "None compresses to pressure directly")
     lmp = find_lmp()
+    args = (n, dim, mu, pressure, seed, phi0, erate, ke, accept, upper, cycles, timeout, start_pressure)
     if workdir is not None:
         folder = Path(workdir)
         folder.mkdir(parents=True, exist_ok=True)
-        return _run(lmp, folder, n, dim, mu, pressure, seed, phi0, erate, ke, accept, upper, cycles, timeout)
+        return _run(lmp, folder, *args)
     with tempfile.TemporaryDirectory(prefix="fneopt-lammps-") as tmp:
-        return _run(lmp, Path(tmp), n, dim, mu, pressure, seed, phi0, erate, ke, accept, upper, cycles, timeout)
+        return _run(lmp, Path(tmp), *args)
 
 
 def _check_args(n, dim, mu, pressure, seed, phi0, erate, ke, accept, upper, cycles) -> None:
@@ -191,13 +204,14 @@ def _check_args(n, dim, mu, pressure, seed, phi0, erate, ke, accept, upper, cycl
         raise ModelError(f"phi0 must lie in (0, 1), got {phi0!r}")
 
 
-def _run(lmp: str, folder: Path, n, dim, mu, pressure, seed, phi0, erate, ke, accept, upper, cycles, timeout) -> Network:
+def _run(lmp: str, folder: Path, n, dim, mu, pressure, seed, phi0, erate, ke, accept, upper, cycles, timeout,
+         start_pressure) -> Network:
     script = folder / f"in.jam{dim}d"
     script.write_text(input_script(dim), encoding="utf-8")
     variables = {"seed": int(seed) + 1, "mu": float(mu), "N": int(n), "ptarget": float(pressure),
                  "phi0": float(phi0) if phi0 is not None else (0.70 if dim == 2 else 0.55),
                  "erate": float(erate), "ke": float(ke), "accept": float(accept), "upper": float(upper),
-                 "cycles": int(cycles)}
+                 "cycles": int(cycles), "pstart": float(start_pressure or 0.0)}
     cmd = [lmp, "-in", script.name, "-log", "log.lammps", "-screen", "none", "-nocite"]
     for key, value in variables.items():
         cmd += ["-var", key, repr(value) if isinstance(value, float) else str(value)]
@@ -221,7 +235,7 @@ def _run(lmp: str, folder: Path, n, dim, mu, pressure, seed, phi0, erate, ke, ac
                           f"lower phi0)")
     label = f"lammps {dim}D n={n} mu={mu:g} p={pressure:g} seed={seed}"
     meta = {"scene": "lammps", "n": int(n), "dim": int(dim), "mu": float(mu), "pressure_target": float(pressure),
-            "seed": int(seed),
+            "seed": int(seed), **({"start_pressure": float(start_pressure)} if start_pressure is not None else {}),
             **{k: v for k, v in variables.items() if k in ("phi0", "erate", "ke", "accept", "upper", "cycles")},
             "phi": run.phi, "pressure": run.pressure, "kinetic_energy": run.kinetic_energy, "cycles_run": run.cycles,
             "lammps_seconds": run.seconds, "lammps_version": run.version}
