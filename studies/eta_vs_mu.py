@@ -71,7 +71,7 @@ QUICK_MU: tuple[float, ...] = (0.0, 0.1, 1.0)
 #: grains per packing: (full, quick) per dimension
 SIZES = {2: (1000, 48), 3: (500, 24)}
 #: contacts bounded per packing for eta_3 (full, quick)
-SAMPLE = {2: (48, 12), 3: (32, 8)}
+SAMPLE = {2: (24, 12), 3: (16, 8)}
 #: target pressure (LAMMPS lj units), full and quick; the full one is low enough that z(mu = 0) - 2d < 0.05
 PRESSURE = (0.04, 0.1)
 #: the pressure series at the isostatic ends (2D): friction coefficients, pressures (full, quick), seeds
@@ -81,7 +81,7 @@ SERIES_SEEDS = (2, 1)
 #: sampler targets, and the seconds of sampling per packing (full, quick): what fits the study in
 #: 2 hours on 2 cores beside the bounds (chains that reach the targets stop earlier)
 ESS, RHAT = 200.0, 1.05
-CHAIN_SECONDS = (60.0, 5.0)
+CHAIN_SECONDS = (30.0, 5.0)
 #: certified error of every bound, in units of <f>
 BOUND_ERROR = 1e-6
 

@@ -261,6 +261,10 @@ def eta_1(fn: np.ndarray, ft: np.ndarray | None = None, *, per_component: bool =
     return float(np.sqrt(np.sum(comps.var(axis=0, ddof=1))) / np.linalg.norm(comps.mean(axis=0)))
 
 
+#: pairs per block of the sampled eta_2
+_PAIR_BLOCK = 4096
+
+
 def eta_2(fn: np.ndarray, ft: np.ndarray | None = None, *, max_pairs: int = 200_000,
           rng: np.random.Generator | None = None) -> float:
     """Indeterminacy from the mean Euclidean distance between samples (Shaebani et al. 2009).
@@ -286,7 +290,11 @@ def eta_2(fn: np.ndarray, ft: np.ndarray | None = None, *, max_pairs: int = 200_
             raise ModelError("eta_2 on this many samples draws random pairs: give rng")
         a = rng.integers(0, S, max_pairs)
         b = (a + rng.integers(1, S, max_pairs)) % S
-        dist = float(np.mean(np.linalg.norm(comps[a] - comps[b], axis=1)))
+        # in blocks of pairs: one (pairs, components) difference array would take GBs at 10^3 contacts
+        total = 0.0
+        for k in range(0, max_pairs, _PAIR_BLOCK):
+            total += float(np.sum(np.linalg.norm(comps[a[k:k + _PAIR_BLOCK]] - comps[b[k:k + _PAIR_BLOCK]], axis=1)))
+        dist = total / max_pairs
     return dist / float(np.linalg.norm(comps.mean(axis=0)))
 
 
