@@ -159,10 +159,10 @@ def run_task(task: Mapping[str, Any], packings: str) -> dict[str, Any]:
 # ============================================================================ scan
 def make_tasks(mus: Sequence[float], seeds: Sequence[int], dims: Sequence[int], *, quick: bool,
                sizes: Mapping[int, int], pressure: float, series: bool = True) -> list[dict[str, Any]]:
-    """One task per (dim, mu, seed) of the grid, then the pressure series' own packings (2D, mu in
-    :data:`SERIES_MU`, at pressures other than the grid's). Seed by seed (a run stopped early has
-    covered the whole grid with its first seeds), slowest first within a seed (near-frictionless
-    packings relax slowly). Keys name every parameter, so a changed option is a new task."""
+    """One task per (dim, mu, seed) of the grid and per packing of the pressure series (2D, mu in
+    :data:`SERIES_MU`, at pressures other than the grid's). The first seed over the whole grid, then
+    the series, then the other seeds, each seed in order of mu: a run stopped early has covered
+    every mu and both isostatic ends. Keys name every parameter, so a changed option is a new task."""
     q = 1 if quick else 0
     seconds = CHAIN_SECONDS[q]
 
@@ -177,7 +177,9 @@ def make_tasks(mus: Sequence[float], seeds: Sequence[int], dims: Sequence[int], 
     tasks = [task(dim, mu, seed, pressure, dim == 2 and (mu, seed, pressure) in wanted)
              for seed in seeds for mu in sorted(mus) for dim in dims]
     have = {(t["mu"], t["seed"], t["pressure"]) for t in tasks if t["dim"] == 2}
-    return tasks + [task(2, mu, seed, p, True) for mu, seed, p in sorted(wanted - have, key=lambda v: (-v[2], v[1], v[0]))]
+    series_only = [task(2, mu, seed, p, True) for mu, seed, p in sorted(wanted - have, key=lambda v: (-v[2], v[1], v[0]))]
+    first = [t for t in tasks if t["seed"] == min(seeds)] if tasks else []
+    return first + series_only + [t for t in tasks if t["seed"] != min(seeds)]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
