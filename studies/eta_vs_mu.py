@@ -49,6 +49,7 @@ import argparse
 import functools
 import json
 import platform
+import signal
 import sys
 import time
 import traceback
@@ -218,14 +219,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     packings = out / "packings"
     start = time.perf_counter()
     missing: list[str] = []
+    resumed: set[str] = set()
+    interrupted = False
     if args.report_only:
         runs, missing = finished(tasks, out)
         if runs.empty:
             print(f"no finished tasks in {out / 'tasks'}", file=sys.stderr)
             return 1
     else:  # each task makes (or reads) its packing, then analyses it: results land as packings do
-        runs = run_scan(tasks, functools.partial(run_task, packings=str(packings)), out, scheduler=args.scheduler,
-                        n_workers=args.workers, threads_per_worker=1, progress=True)
+        resumed = set(finished(tasks, out)[0].get("key", pd.Series(dtype=str)))
+        signal.signal(signal.SIGTERM, signal.default_int_handler)  # a kill stops the run like Ctrl-C
+        try:
+            runs = run_scan(tasks, functools.partial(run_task, packings=str(packings)), out, scheduler=args.scheduler,
+                            n_workers=args.workers, threads_per_worker=1, progress=True)
+        except KeyboardInterrupt:  # stopped early: report what has finished, and say so in run.json
+            interrupted = True
+            runs, missing = finished(tasks, out)
+            print(f"interrupted: {len(runs)} of {len(tasks)} tasks finished", file=sys.stderr)
     done = time.perf_counter()
     failed = runs[runs["error"].fillna("") != ""] if "error" in runs else runs.iloc[:0]
     runs.drop(columns=[c for c in ("traceback",) if c in runs]).to_csv(out / "eta_vs_mu_runs.csv", index=False)
@@ -243,7 +253,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                  f"to finish them): {', '.join(missing)}\n")
     (out / "claims.txt").write_text(text, encoding="utf-8")
     if not args.report_only:
-        _write_run_info(out, argv, done - start, runs)
+        _write_run_info(out, argv, done - start, runs, resumed, interrupted=interrupted, tasks=len(tasks))
     cols = [c for c in ("dim", "mu", "packings", "z_mean", "eta3_all_mean", "eta_1_mean", "eta_2_mean",
                         "sampler_ok_mean") if c in summary]
     print(summary[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
@@ -256,18 +266,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 1 if len(failed) else 0
 
 
-def _write_run_info(out: Path, argv: Sequence[str] | None, wall: float, runs: pd.DataFrame) -> None:
-    """``run.json``: this invocation's command and wall times, beside every earlier invocation's."""
+def _write_run_info(out: Path, argv: Sequence[str] | None, wall: float, runs: pd.DataFrame, resumed: set[str], *,
+                    interrupted: bool, tasks: int) -> None:
+    """``run.json``: this invocation's command and wall time, and the seconds of the tasks it ran itself
+    (not those it resumed), beside every earlier invocation's."""
     path = out / "run.json"
     history = json.loads(path.read_text(encoding="utf-8")).get("runs", []) if path.exists() else []
-    task_seconds = pd.to_numeric(runs.get("seconds"), errors="coerce")
+    new = runs[~runs["key"].isin(resumed)] if len(runs) else runs
+    made = new[~new["packing_stored"].fillna(True).astype(bool)] if "packing_stored" in new else new.iloc[:0]
+
+    def total(frame: pd.DataFrame, column: str) -> float:
+        return float(np.nansum(pd.to_numeric(frame[column], errors="coerce"))) if column in frame else 0.0
+
     history.append({
         "command": "python studies/eta_vs_mu.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": f"{platform.machine()}, {_cores()} cores",
-        "wall_seconds": round(wall, 1),
-        "packings": int(len(runs)),
-        "lammps_seconds_sum": float(np.nansum(pd.to_numeric(runs.get("lammps_seconds"), errors="coerce"))),
-        "task_seconds_sum": float(np.nansum(task_seconds)) if task_seconds is not None else None,
+        "stopped": "interrupted" if interrupted else "complete", "wall_seconds": round(wall, 1),
+        "tasks": tasks, "tasks_finished": int(len(runs)), "tasks_resumed": int(len(runs) - len(new)),
+        "tasks_run": int(len(new)), "task_seconds_run": round(total(new, "seconds"), 1),
+        "packings_made": int(len(made)), "lammps_seconds_made": round(total(made, "lammps_seconds"), 1),
     })
     path.write_text(json.dumps({"runs": history}, indent=1) + "\n", encoding="utf-8")
 
