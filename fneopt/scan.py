@@ -167,8 +167,10 @@ def dask_client(scheduler: str | None, n_workers: int, threads_per_worker: int):
     if scheduler is None:
         # a task's compiled sampler or solver can hold the GIL for minutes, starving the worker's
         # heartbeats: with the default time-to-live (5 min) the scheduler then drops the worker and
-        # its nanny restarts it, and the task starts over (it looped this way on 1000-disk packings)
-        with dask.config.set({"distributed.scheduler.worker-ttl": None}):
+        # its nanny restarts it, and the task starts over (it looped this way on 1000-disk packings).
+        # Dask's statistical profiler walks the task thread's stack every 10 ms under the GIL: on the
+        # eta-vs-mu tasks it took ~30% of each worker's CPU and stalled the task thread, so it is off
+        with dask.config.set({"distributed.scheduler.worker-ttl": None, "distributed.worker.profile.enabled": False}):
             cluster = LocalCluster(n_workers=int(n_workers), threads_per_worker=int(threads_per_worker),
                                    processes=True, host="127.0.0.1", dashboard_address=":0",
                                    silence_logs=logging.ERROR)
