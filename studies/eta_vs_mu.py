@@ -64,7 +64,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the study's own modu
 
 from _eta_claims import claims  # noqa: E402
 from _eta_measures import eta3_from_bounds, sampler_measures  # noqa: E402
-from _eta_packings import load_or_make, packing_key  # noqa: E402
+from _eta_packings import load_or_make, packing_key, packing_path  # noqa: E402
 from _eta_report import plot, plot_against_z, summarise, summarise_series  # noqa: E402
 
 MU_VALUES: tuple[float, ...] = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0, 10.0)
@@ -217,6 +217,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from fneopt.scan import finished, run_scan
 
     packings = out / "packings"
+    # packings already stored first: their analyses need not wait behind LAMMPS runs (stable order)
+    tasks.sort(key=lambda t: not packing_path(packings, t).exists())
     start = time.perf_counter()
     missing: list[str] = []
     resumed: set[str] = set()
