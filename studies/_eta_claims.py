@@ -106,9 +106,10 @@ def _dimension(s: pd.DataFrame, r: pd.DataFrame, dim: int, grid: Sequence[float]
     if 0.01 in z.index and 1.0 in z.index:
         drop = float(z.loc[0.01, "z_mean"] - z.loc[1.0, "z_mean"])
         err = float(np.hypot(z.loc[0.01, "z_sem"], z.loc[1.0, "z_sem"]))
-        significant = drop > 0 and not drop <= 3 * err
+        significant = drop > 0 and not drop <= 3 * err  # with one packing per mu (err NaN) the sign decides
+        error = f"+- {err:.3f}" if np.isfinite(err) else "(one packing per mu: no error over seeds, the sign decides)"
         lines.append(f"{VERDICT[bool(significant)]}: z drops between mu = 0.01 and 1 by more than 3 standard errors: "
-                     f"{z.loc[0.01, 'z_mean']:.3f} -> {z.loc[1.0, 'z_mean']:.3f} (drop {drop:.3f} +- {err:.3f}; "
+                     f"{z.loc[0.01, 'z_mean']:.3f} -> {z.loc[1.0, 'z_mean']:.3f} (drop {drop:.3f} {error}; "
                      f"z_iso {2 * dim} -> {dim + 1})")
     fall = steepest_fall(z["z_mean"])
     lines.append(f"note: z falls fastest at mu = {fall:g} (most negative dz / dlog10 mu of the seed means)")
