@@ -75,7 +75,8 @@ def load_or_make(task: Mapping[str, Any], folder: str | Path):
             # near jamming one compress/relax step can jump across the window: once more, wider
             net = lammps_packing(int(task["n"]), dim, cycles=CYCLES, **args, **{**extra, **RETRY_WINDOW})
     except LammpsError as exc:
-        if "did not finish within" not in str(exc):  # a timeout depends on the machine's load: not stored
+        # only a converged-nowhere run is deterministic; a timeout or a killed process depends on the machine
+        if "made no packing at rest" in str(exc) or "could not fit them" in str(exc):
             failed.write_text(json.dumps({"error": str(exc)}) + "\n", encoding="utf-8")
         raise
     tmp = path.with_name(path.name + ".part")
