@@ -64,20 +64,22 @@ def _mechanism(r: pd.DataFrame, name: str, grid: Sequence[float], rng: np.random
     """Peak mu and steepest-fall mu of the seed means, and the bootstrap share (over packings per
     mu, z and the measure drawn from the same packings) in which they are within one grid step."""
     rows = r[np.isfinite(pd.to_numeric(r[name], errors="coerce"))]
-    groups = {mu: g for mu, g in rows.groupby("mu")}
-    if len(groups) < 3:
+    values = {mu: (pd.to_numeric(g["z"]).to_numpy(float), pd.to_numeric(g[name]).to_numpy(float))
+              for mu, g in rows.groupby("mu")}
+    if len(values) < 3:
         return float("nan"), float("nan"), float("nan")
+    mus = np.array(list(values))
 
-    def locate(picks: dict[float, pd.DataFrame]) -> tuple[float, float]:
-        z = pd.Series({mu: pd.to_numeric(g["z"]).mean() for mu, g in picks.items()})
-        eta = pd.Series({mu: pd.to_numeric(g[name]).mean() for mu, g in picks.items()})
-        return float(eta.idxmax()), steepest_fall(z)
+    def locate(picks: list[np.ndarray]) -> tuple[float, float]:  # picks: per mu, indices of its packings
+        z = pd.Series([values[mu][0][i].mean() for mu, i in zip(mus, picks)], index=mus)
+        eta = np.array([values[mu][1][i].mean() for mu, i in zip(mus, picks)])
+        return float(mus[int(np.argmax(eta))]), steepest_fall(z)
 
-    peak, fall = locate(groups)
+    peak, fall = locate([np.arange(len(values[mu][0])) for mu in mus])
     hits = 0
     for _ in range(BOOTSTRAP):
-        picks = {mu: g.iloc[rng.integers(0, len(g), len(g))] for mu, g in groups.items()}
-        p, f = locate(picks)
+        n = [len(values[mu][0]) for mu in mus]
+        p, f = locate([rng.integers(0, k, k) for k in n])
         hits += np.isfinite(f) and _grid_step(grid, p, f) <= 1
     return peak, fall, hits / BOOTSTRAP
 

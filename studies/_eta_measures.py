@@ -76,14 +76,8 @@ def eta3_from_bounds(model: Any, sample: int, seed: int, mean_fn: float, *, erro
         per_contact = spread[rows].groupby(level="contact").mean().to_numpy()
         estimate, half = mean_interval(per_contact, population) if len(per_contact) else (np.nan, np.nan)
         out[f"eta3_{name}"], out[f"eta3_{name}_ci"] = estimate, half
-    normal = table[comp == "n"]
-    mid = 0.5 * (normal["min"] + normal["max"])
-    live = mid > 1e-9 * mean_fn
-    out["eta3_n_midrange"] = float(((normal["max"] - normal["min"])[live] / mid[live]).mean()) if live.any() else np.nan
-    mid_all = 0.5 * (table["min"] + table["max"])
-    live_all = mid_all.abs() > 1e-9 * mean_fn
-    out["eta3_all_midrange"] = (float(((table["max"] - table["min"])[live_all] / mid_all[live_all].abs()).mean())
-                                if live_all.any() else np.nan)
+    out["eta3_n_midrange"] = _midrange_eta(table[comp == "n"], mean_fn)
+    out["eta3_all_midrange"] = _midrange_eta(table, mean_fn)
     out.update({
         "eta3_sampled_contacts": int(result.sampled.sampled), "eta3_population": int(population),
         "eta3_status": result.status, "eta3_error": result.error,
@@ -92,6 +86,13 @@ def eta3_from_bounds(model: Any, sample: int, seed: int, mean_fn: float, *, erro
         "eta3_seconds": result.seconds,
     })
     return out, result.table
+
+
+def _midrange_eta(rows: Any, mean_fn: float) -> float:
+    """Mean of (max - min) / |(max + min) / 2| over the rows whose midrange exceeds 1e-9 <f_n> (NaN if none)."""
+    mid = (0.5 * (rows["min"] + rows["max"])).abs()
+    live = mid > 1e-9 * mean_fn
+    return float(((rows["max"] - rows["min"])[live] / mid[live]).mean()) if live.any() else np.nan
 
 
 def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, time_limit: float,

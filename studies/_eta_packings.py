@@ -26,8 +26,8 @@ PHI0 = {2: 0.75, 3: 0.55}
 #: packings below this pressure are made by decompression from it (``start_pressure`` of
 #: :func:`fneopt.scenes.lammps_packing.lammps_packing`): compressing to them from below creeps. Measured
 #: here, 2D N = 1000, mu = 0, p = 0.004 by compression: 150 cycles, 214 s, and no packing at rest in the
-#: window (every relaxed state at P ~ 1e-10 or past it)
-DECOMPRESS_FROM = 0.04
+#: window (every relaxed state at P ~ 1e-10 or past it). Full and quick (the grid pressures of the study)
+DECOMPRESS_FROM = {False: 0.04, True: 0.1}
 
 
 def packing_key(dim: int, n: int, pressure: float, mu: float, seed: int) -> str:
@@ -61,10 +61,9 @@ def load_or_make(task: Mapping[str, Any], folder: str | Path):
     extra: dict[str, Any] = ({"phi0": 0.80 if dim == 2 else 0.58, "erate": 1e-3, "accept": 0.05, "upper": 5.0}
                              if task.get("quick") else {"phi0": PHI0[dim]})
     args = dict(mu=float(task["mu"]), pressure=float(task["pressure"]), seed=int(task["seed"]), timeout=TIMEOUT)
-    if float(task["pressure"]) < DECOMPRESS_FROM and not task.get("quick"):
-        args["start_pressure"] = DECOMPRESS_FROM
-    elif task.get("quick") and float(task["pressure"]) < 0.1:
-        args["start_pressure"] = 0.1
+    start = DECOMPRESS_FROM[bool(task.get("quick"))]
+    if float(task["pressure"]) < start:
+        args["start_pressure"] = start
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
         try:

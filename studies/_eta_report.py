@@ -102,9 +102,8 @@ def plot(summary: pd.DataFrame, runs: pd.DataFrame, path: Path, *, pressure: flo
     fig.savefig(path, dpi=130)
 
 
-def summarise_series(runs: pd.DataFrame) -> pd.DataFrame:
-    """The pressure series (rows with ``series`` set): means and standard errors per (mu, pressure)."""
-    series = runs[runs["series"].astype(bool)] if "series" in runs and len(runs) else runs.iloc[:0]
+def summarise_series(series: pd.DataFrame) -> pd.DataFrame:
+    """The pressure series' rows: means and standard errors per (mu, pressure)."""
     if series.empty:
         return pd.DataFrame(columns=["mu", "pressure", "packings"])
     return summarise(series, by=("mu", "pressure"))

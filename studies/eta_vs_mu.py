@@ -244,12 +244,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     grid_runs = runs[(runs["pressure"] == PRESSURE[q]) & runs["mu"].isin(mus)] if len(runs) else runs
     summary = summarise(grid_runs)
     summary.to_csv(out / "eta_vs_mu.csv", index=False)
-    series = summarise_series(runs)
-    series.to_csv(out / "eta_vs_pressure.csv", index=False)
+    series_runs = runs[runs["series"].astype(bool)] if len(runs) else runs
+    summarise_series(series_runs).to_csv(out / "eta_vs_pressure.csv", index=False)
     plot(summary, grid_runs, out / "eta_vs_mu.png", pressure=PRESSURE[q], sizes=sizes, seeds=len(seeds))
     plot_against_z(runs, out / "eta_vs_z.png")
-    text = claims(summary, grid_runs, sorted(set(mus)), series=runs[runs["series"].astype(bool)] if len(runs) else runs,
-                  bound_error=BOUND_ERROR)
+    text = claims(summary, grid_runs, sorted(set(mus)), series=series_runs, bound_error=BOUND_ERROR)
     if missing:
         text += (f"\nPARTIAL: {len(missing)} of {len(tasks)} packings not run yet (rerun without --report-only "
                  f"to finish them): {', '.join(missing)}\n")
