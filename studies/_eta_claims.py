@@ -211,4 +211,18 @@ def claims(summary: pd.DataFrame, runs: pd.DataFrame, grid: Sequence[float], *, 
         lines += _dimension(summary[summary["dim"] == dim].sort_values("mu"), ok[ok["dim"] == dim], int(dim),
                             sorted(set(grid) & set(ok.loc[ok["dim"] == dim, "mu"])) or list(grid), rng, bound_error)
     lines += _series(ok_rows(series))
+    lines += _failures(pd.concat([runs, series]).drop_duplicates("key") if "key" in runs else runs)
     return "\n".join(lines) + "\n"
+
+
+def _failures(runs: pd.DataFrame) -> list[str]:
+    """The packings left out of every claim above, each with its error (a packing LAMMPS left unbalanced,
+    one no force network balances, is data about the protocol, not a hole in the table)."""
+    if "error" not in runs:
+        return []
+    failed = runs[runs["error"].fillna("") != ""]
+    if not len(failed):
+        return []
+    lines = ["", f"## failed packings ({len(failed)}, left out of every claim above)"]
+    lines += [f"note: {row['key']}: {row['error']}" for _, row in failed.sort_values("key").iterrows()]
+    return lines

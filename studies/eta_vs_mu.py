@@ -85,12 +85,15 @@ ESS, RHAT = 200.0, 1.05
 CHAIN_SECONDS = (30.0, 5.0)
 #: certified error of every bound, in units of <f>
 BOUND_ERROR = 1e-6
+#: a packing whose balanced stress has a trace below this fraction of the measured one is unjammed
+UNJAMMED_STRESS = 1e-6
 
 
 # ============================================================================ one packing
 def run_packing(task: Mapping[str, Any], packings: str | Path) -> dict[str, Any]:
     """Check, bound and sample one packing (made, or read from ``packings``); one CSV row."""
-    from fneopt.check import balanced_forces, balanced_stress, check_forces, recorded_components
+    from fneopt.check import balanced_forces, balanced_stress, check_forces, measured_stress, recorded_components
+    from fneopt.errors import ModelError
     from fneopt.model import build_model
     from fneopt.space import force_space
 
@@ -101,6 +104,13 @@ def run_packing(task: Mapping[str, Any], packings: str | Path) -> dict[str, Any]
     model_mu = mu if mu > 0 else None
     _, correction = balanced_forces(net, mu=model_mu)
     stress = balanced_stress(net, mu=model_mu)
+    measured = measured_stress(net)
+    if abs(np.trace(stress)) <= UNJAMMED_STRESS * abs(np.trace(measured)):
+        # the only balanced networks carry (almost) no stress: the packing came out unjammed, LAMMPS's
+        # rest criterion met by forces that do not balance; no ensemble to bound or sample
+        raise ModelError(f"unjammed: no balanced force network carries its stress (trace "
+                         f"{np.trace(stress):.3g} of the balanced fit vs {np.trace(measured):.3g} measured; "
+                         f"balancing the recorded forces moves a component by {correction:.3g} <f_n>)")
     check = check_forces(net, mu=model_mu, stress=stress)
     model = build_model(net, mu=model_mu, stress=stress)
     space = force_space(model)
@@ -217,8 +227,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from fneopt.scan import finished, run_scan
 
     packings = out / "packings"
-    # packings already stored first: their analyses need not wait behind LAMMPS runs (stable order)
-    tasks.sort(key=lambda t: not packing_path(packings, t).exists())
+    # packings still to make first: a LAMMPS run (5-60 min) is the longest task, and started last it
+    # leaves the other worker idle behind it (stable order otherwise)
+    tasks.sort(key=lambda t: packing_path(packings, t).exists())
     start = time.perf_counter()
     missing: list[str] = []
     resumed: set[str] = set()

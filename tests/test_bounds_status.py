@@ -153,8 +153,8 @@ def test_nan_widths_are_never_certified(monkeypatch):
     real = paths_mod.ObjectiveSolver._attempt
     state = {"done": False}
 
-    def nan_once(self, path, c, sense):
-        answer = real(self, path, c, sense)
+    def nan_once(self, path, c, sense, start=None):
+        answer = real(self, path, c, sense, start)
         if not state["done"] and sense == "max" and not isinstance(answer, str):
             state["done"] = True
             return paths_mod.Answer(answer.lower, float("nan"), answer.x, answer.path, answer.solves, answer.residuals)
@@ -166,6 +166,33 @@ def test_nan_widths_are_never_certified(monkeypatch):
     assert result.status == "uncertified" and result.uncertified == 1 and result.worst_width == np.inf
     assert (result.table["status"] == "uncertified").sum() == 1
     claims_only_what_it_proved(result)
+
+
+def test_the_vertex_path_starts_from_the_interior_point_it_follows(monkeypatch):
+    """An ``ipm`` answer wider than the error hands its point to the crossover (no second
+    interior-point solve); the vertices are those of a vertex sweep from its own starts."""
+    from fneopt.solve.crossover_backend import CrossoverSession
+
+    model = build_model(jammed(40, 2, pressure=1e-2, seed=2))
+    starts = []
+    real = CrossoverSession.minimize
+
+    def spy(self, c, start=None):
+        starts.append(start is not None)
+        return real(self, c, start=start)
+
+    monkeypatch.setattr(CrossoverSession, "minimize", spy)
+    # a loose first-path tolerance: its intervals stay wider than 1e-6, so every one goes on to a vertex
+    # (a subset: its wide answers escalate at once, not after the recertification of a whole sweep)
+    some = tuple(int(c) for c in model.network.contact_id[:6])
+    result = bounds(model, contacts=some, workers=1, options=SolverOptions(tolerance=1e-3))
+    assert len(starts) >= result.n_solves["exact"] > 0 and all(starts)  # (the aggregate minima count apart)
+    assert result.status == "certified"
+    claims_only_what_it_proved(result)
+    cold = bounds(model, contacts=some, workers=1, exact=True)
+    scale = result.mean_force
+    for end in ("min", "max"):
+        np.testing.assert_allclose(result.table[end], cold.table[end], rtol=0, atol=1e-6 * scale)
 
 
 # ---------------------------------------------------------------------------- solve counts
@@ -180,9 +207,9 @@ def test_solve_counts_equal_the_solver_calls(monkeypatch, kwargs):
         def __init__(self, session):
             self._session = session
 
-        def minimize(self, c):
+        def minimize(self, c, start=None):
             calls["n"] += 1
-            return self._session.minimize(c)
+            return self._session.minimize(c) if start is None else self._session.minimize(c, start=start)
 
     class Backend:
         def __init__(self, name):

@@ -1,6 +1,7 @@
 """Interior point, then crossover to a vertex: Clarabel's solution handed to HiGHS as a start.
 
-For each objective, Clarabel (tolerance 1e-8) solves the LP; its primal point and multipliers
+For each objective, Clarabel (tolerance 1e-8) solves the LP (or a point is given: the bounds sweep passes
+the interior point of its ``ipm`` path when that did not certify); its primal point and multipliers
 become a ``HighsSolution`` (``col_value = x``, ``row_dual = -(y, z)``, ``col_dual`` the reduced
 costs of the minimisation, ``dual_valid``) for ``Highs.crossover``, and a following ``run()``
 (primal simplex from the crossover basis) proves the vertex optimal, usually in 0-1 iterations.
@@ -9,6 +10,8 @@ The answer is HiGHS's: a vertex, exact to the simplex tolerances, with its basis
 Measured on a 2D frictionless jammed packing (N = 1500, 3337 variables, this machine, 6 LPs):
 Clarabel 0.16 s, crossover 0.02-0.04 s, the closing run 0.011-0.014 s (0-1 simplex iterations),
 every vertex equal to HiGHS's own interior point + crossover (0.4-0.6 s per LP) to 1e-10.
+The crossover is faster from a closer point: on a jammed packing of 10^4 disks (22420 variables, machine
+loaded) 60 s from the 1e-8 start, 36 s from a 1e-10 one (the same vertex to 2e-11).
 HiGHS needs one ``run()`` on a passed model before ``crossover`` (it crashed without, design
 note of this project): the session runs once with an iteration limit of 0.
 """
@@ -58,16 +61,20 @@ class CrossoverSession(Session):
         h.run()
         h.setOptionValue("simplex_iteration_limit", ITERATION_LIMIT)
 
-    def minimize(self, c: np.ndarray) -> Outcome:
+    def minimize(self, c: np.ndarray, start: Outcome | None = None) -> Outcome:
+        """The optimal vertex of ``min c @ x``; crossover from ``start`` (an interior-point outcome of
+        the same objective, e.g. a tighter one that did not certify) instead of a new Clarabel solve."""
         model = self.model
         q = np.asarray(c, dtype=float)
-        start = time.perf_counter()
-        first = self._ipm.minimize(q)
+        began = time.perf_counter()
+        usable = start is not None and start.x is not None and start.dual_eq is not None and start.status in (
+            Status.OPTIMAL, Status.INACCURATE)
+        first = start if usable else self._ipm.minimize(q)
         h = self._highs._h
         n = model.n_vars
         h.changeColsCost(n, np.arange(n, dtype=np.int32), q)
         iterations = first.iterations
-        if first.status is Status.OPTIMAL and first.x is not None:
+        if first.status in (Status.OPTIMAL, Status.INACCURATE) and first.x is not None and first.dual_eq is not None:
             x = np.clip(first.x, model.lb, model.ub)
             z = first.dual_ineq if first.dual_ineq is not None else np.zeros(model.G.shape[0])
             lam = -np.concatenate([first.dual_eq, np.maximum(z, 0.0)])
@@ -82,7 +89,7 @@ class CrossoverSession(Session):
             h.crossover(sol)
         out = self._highs.minimize(q)  # simplex from the crossover basis (or the last one)
         return Outcome(out.status, out.raw_status, out.x, out.objective, iterations + out.iterations,
-                       time.perf_counter() - start, out.farkas_eq, out.dual_eq, out.dual_ineq)
+                       time.perf_counter() - began, out.farkas_eq, out.dual_eq, out.dual_ineq)
 
     def face(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The optimal face of the last vertex (:meth:`HighsSession.face`)."""

@@ -15,7 +15,9 @@ than the requested error:
   certificate stays wide (a polytope thinner than the simplex's feasibility tolerance, mu ~ 1e-8),
   and the fallback when no path returned a point. Of the intervals found, the narrowest stands;
 - ``exact``: Clarabel, then HiGHS crossover to an optimal vertex, proven by a closing simplex run
-  (:mod:`fneopt.solve.crossover_backend`: 3x faster per LP than HiGHS's own IPM + crossover);
+  (:mod:`fneopt.solve.crossover_backend`: 3x faster per LP than HiGHS's own IPM + crossover); after an
+  ``ipm`` answer that did not certify, the crossover starts from that point (no second interior-point
+  solve, and a closer start: 36 s instead of 15 s + 60 s per vertex at 22420 contacts, loaded machine);
 - ``simplex``: HiGHS hot-started from the last basis (``backend="highs"``); ``admm``: OSQP,
   warm-started, its point and multipliers polished (``backend="osqp"``; its multipliers rarely
   certify); ``cvxpy``, ``cvxpy-highs``: the reference, no multipliers here, so open intervals.
@@ -192,6 +194,8 @@ class ObjectiveSolver:
         self._retune_failed = False
         #: later paths that neither certified nor narrowed an answer here: skipped once an answer exists
         self._in_vain: set[int] = set()
+        #: the solver's outcome of the last attempt (its point starts the next path's crossover)
+        self._last_outcome = None
 
     def _session(self, path: int):
         if path in self._sessions:
@@ -247,15 +251,18 @@ class ObjectiveSolver:
         tried = []
         status = "no usable point"
         best = None
+        point = None  # this objective's last interior point: the vertex path's crossover starts from it
         for path in paths:
             if path in self._in_vain and best is not None:
                 continue
-            answer = self._attempt(path, c, sense)
+            answer = self._attempt(path, c, sense, start=point if PATHS[path] == "exact" else None)
             solves[path] += 1
             retry = None if defer else self._retuned(path, c, sense, answer)
             if retry is not None:
                 answer = retry
                 solves[path] += 1
+            if PATHS[path] in ("ipm", "ipm-tight"):
+                point = self._last_outcome
             if isinstance(answer, str):
                 status = answer
                 tried.append(f"{PATHS[path]}: {answer}")
@@ -306,10 +313,13 @@ class ObjectiveSolver:
             return answer if isinstance(retry, str) or not retry.width < answer.width else retry
         return retry
 
-    def _attempt(self, path: int, c: np.ndarray, sense: str) -> Answer | str:
-        """One path's certified answer, or why it has none (the solver's status)."""
+    def _attempt(self, path: int, c: np.ndarray, sense: str, start=None) -> Answer | str:
+        """One path's certified answer, or why it has none (the solver's status). ``start``: an interior
+        point of the same objective for the ``exact`` path's crossover (a new solve when None)."""
         q = -c if sense == "max" else c
-        outcome = self._session(path).minimize(q)
+        session = self._session(path)
+        outcome = session.minimize(q) if start is None else session.minimize(q, start=start)
+        self._last_outcome = outcome
         none = np.zeros(len(PATHS), dtype=np.int64)
         if outcome.status is Status.INFEASIBLE:
             raise infeasible_error(self.model, outcome)
@@ -338,7 +348,6 @@ class ObjectiveSolver:
         value = float(q @ repaired.x)  # attained: >= min q x
         if value - float(q @ x) > 0.5 * self.settings.error and not self.model.has_cones:
             # the repair itself cost the error: it left the optimal face (thin polytopes); try staying on it
-            session = self._session(path)
             basis = session.face() if hasattr(session, "face") else None  # a vertex knows its face
             try:
                 rows, cols = basis or cert.face_of(x, FACE_THRESHOLD * max(1.0, float(np.max(np.abs(x), initial=0.0))))
