@@ -13,7 +13,9 @@ plain :class:`fneopt.solve.ConicProblem`. Steps:
    A relative-interior point, scaled up, makes every row that is not implicit slack by 1; an
    implicit row can never be slack, so at any optimum ``s_i`` is 1 or 0 (threshold 1/2). A cone
    with ``sigma_k = 0`` is either at its apex everywhere (``x_n = x_t = 0``) or the whole set lies
-   on one ray of its surface (``x_t = mu u x_n`` for a fixed unit vector ``u``).
+   on one ray of its surface (``x_t = mu u x_n`` for a fixed unit vector ``u``). Rows slack only
+   within ~1e-5 need ``lam`` ~ 1e5, past what solvers resolve, so the candidates are confirmed
+   on the set itself (:func:`confirm_implicit`).
 3. :func:`reduce`: the implicit equalities join ``A_eq``; the affine hull of the restricted
    equalities is parametrised by ``B``, an orthonormal basis of their null space, and ``x0``, the
    relative-interior point projected onto the hull. Inequalities become dense rows in ``w``.
@@ -29,6 +31,7 @@ in ``w`` equal those in ``x`` within the hull, whichever way it was computed.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +63,9 @@ HULL_RESIDUAL = 1e-11
 HULL_BLOCK = 256
 #: implicit-equality test: a row is implicit when its slack variable is below this at the optimum
 IMPLICIT_THRESHOLD = 0.5
+#: implicit-equality check: a candidate row or cone whose slack reaches this (times the point's
+#: largest |x|, at least 1) on the feasible set itself is not implicit
+CONFIRM_SLACK = 1e-7
 #: relative tolerance (times the largest |R_ii|, times max(shape)) of the rank decision in the QR
 RANK_RTOL = 1.0
 
@@ -181,7 +187,7 @@ class ImplicitEqualities:
 
 def find_implicit_equalities(form: LinearForm, solver: str = "auto", options: SolverOptions | None = None
                              ) -> ImplicitEqualities:
-    """Find every implicit equality with one LP (SOCP with cones); see the module docstring.
+    """Find every implicit equality with one LP (SOCP with cones), then confirm it; see the module docstring.
 
     Returns
     -------
@@ -196,9 +202,57 @@ def find_implicit_equalities(form: LinearForm, solver: str = "auto", options: So
         The optimisation failed.
     """
     n, m, K = form.n_vars, form.G.shape[0], form.n_cones
-    # variables: x (n), s (m), sigma (K), q (K), lam (1); q_k = x_n,k - sigma_k / mu, ||x_t,k|| <= mu q_k
-    n_tot = n + m + 2 * K + 1
-    lam = n_tot - 1
+    problem = homogenised_problem(form)
+    cost = np.zeros(problem.lb.size)
+    cost[n:n + m + K] = -1.0
+    sol, _ = solve_with_fallback(problem, cost, solver, options)
+    if sol.status is not Status.OPTIMAL:
+        raise ModelError("the implicit-equality search came back unbounded; the constraints are inconsistent")
+    z = sol.x
+    x = z[:n] / float(z[-1])
+    rows = np.flatnonzero(z[n:n + m] < IMPLICIT_THRESHOLD)
+    tight = np.flatnonzero(z[n + m:n + m + K] < IMPLICIT_THRESHOLD)
+    rows, tight, x = confirm_implicit(problem, form, rows, tight, x, solver, options)
+    apex, ray, dirs = [], [], []
+    typical = max(1.0, float(np.max(np.abs(x), initial=0.0)))
+    for k in tight:  # x_n within the confirmation's resolution of 0 (Clarabel leaves ~1e-8): the apex
+        xt = x[form.cone_tangent[k]]
+        if x[form.cone_normal[k]] <= CONFIRM_SLACK * typical:
+            apex.append(k)
+        else:
+            ray.append(k)
+            dirs.append(xt / max(np.linalg.norm(xt), 1e-300))
+    x = _on_implicit_faces(form, x, rows, np.asarray(apex, dtype=np.int64))
+    labels = [form.labels[r] + " (implicit equality)" for r in rows]
+    labels += [f"cone {k} at its apex" for k in apex] + [f"cone {k} on one surface ray" for k in ray]
+    return ImplicitEqualities(rows.astype(np.int64), np.asarray(apex, dtype=np.int64), np.asarray(ray, dtype=np.int64),
+                              np.asarray(dirs, dtype=float).reshape(-1, 2), tuple(labels), x)
+
+
+def _on_implicit_faces(form: LinearForm, x: np.ndarray, rows: np.ndarray, apex: np.ndarray) -> np.ndarray:
+    """``x`` with every implicit bound row and apex cone made exact (a zero force exactly 0).
+
+    Solvers leave such variables at ~1e-8 rather than 0, and users of the point (the sweep's
+    interior point) tell zero-force contacts by their value.
+    """
+    x = np.array(x, dtype=float)
+    bound = rows[form.bound_variable[rows] >= 0]
+    if len(bound):
+        var = form.bound_variable[bound]
+        x[var] = form.h[bound] / np.asarray(form.G[bound, var]).ravel()
+    if len(apex):
+        x[form.cone_normal[apex]] = 0.0
+        x[form.cone_tangent[apex].ravel()] = 0.0
+    return x
+
+
+def homogenised_problem(form: LinearForm) -> ConicProblem:
+    """The implicit-equality search's feasible set: variables ``(x, s, sigma, q, lam)``.
+
+    ``A x = lam b``, ``G x + s <= lam h``, ``q_k = x_n,k - sigma_k / mu`` with ``||x_t,k|| <= mu q_k``,
+    ``0 <= s, sigma <= 1``, ``lam >= 1`` (the module docstring).
+    """
+    n, m, K = form.n_vars, form.G.shape[0], form.n_cones
     A_rows = [sp.hstack([form.A_eq, sp.csr_matrix((form.A_eq.shape[0], m + 2 * K)), -form.b_eq[:, None]])]
     if K:
         pick_n = sp.csr_matrix((np.ones(K), (np.arange(K), form.cone_normal)), shape=(K, n))
@@ -208,36 +262,66 @@ def find_implicit_equalities(form: LinearForm, solver: str = "auto", options: So
     G = sp.hstack([form.G, sp.identity(m), sp.csr_matrix((m, 2 * K)), -form.h[:, None]], format="csr")
     lb = np.concatenate([np.full(n, -np.inf), np.zeros(m + K), np.full(K, -np.inf), [1.0]])
     ub = np.concatenate([np.full(n, np.inf), np.ones(m + K), np.full(K, np.inf), [np.inf]])
-    problem = ConicProblem(
+    return ConicProblem(
         A_eq=A, b_eq=np.zeros(A.shape[0]), G=G, h=np.zeros(m), lb=lb, ub=ub,
         soc_normal=np.arange(K) + n + m + K, soc_tangent=form.cone_tangent.copy(), mu=form.mu,
         eq_labels=_homogenised_labels(form, A.shape[0]), ineq_labels=tuple(form.labels),
     )
-    cost = np.zeros(n_tot)
-    cost[n:n + m + K] = -1.0
-    sol, _ = solve_with_fallback(problem, cost, solver, options)
-    if sol.status is not Status.OPTIMAL:
-        raise ModelError("the implicit-equality search came back unbounded; the constraints are inconsistent")
-    z = sol.x
-    scale = float(z[lam])
-    x = z[:n] / scale
-    s = z[n:n + m]
-    sigma = z[n + m:n + m + K]
-    rows = np.flatnonzero(s < IMPLICIT_THRESHOLD)
-    tight = np.flatnonzero(sigma < IMPLICIT_THRESHOLD)
-    apex, ray, dirs = [], [], []
-    typical = max(1.0, float(np.max(np.abs(x), initial=0.0)))
-    for k in tight:
-        xt = x[form.cone_tangent[k]]
-        if x[form.cone_normal[k]] <= 1e-9 * typical:
-            apex.append(k)
-        else:
-            ray.append(k)
-            dirs.append(xt / max(np.linalg.norm(xt), 1e-300))
-    labels = [form.labels[r] + " (implicit equality)" for r in rows]
-    labels += [f"cone {k} at its apex" for k in apex] + [f"cone {k} on one surface ray" for k in ray]
-    return ImplicitEqualities(rows.astype(np.int64), np.asarray(apex, dtype=np.int64), np.asarray(ray, dtype=np.int64),
-                              np.asarray(dirs, dtype=float).reshape(-1, 2), tuple(labels), x)
+
+
+def confirm_implicit(problem: ConicProblem, form: LinearForm, rows: np.ndarray, tight: np.ndarray, x: np.ndarray,
+                     solver: str, options: SolverOptions | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The candidates of the homogenised search that are implicit, and a more central point.
+
+    A row whose slack ranges only up to ~1e-5 <f> (a Coulomb row of a contact at mu ~ 1e-3) needs
+    ``lam`` ~ 1e5 in the homogenised problem, beyond what the solvers resolve: they leave its slack
+    variable at 0, and taking such a row (often both Coulomb rows of one contact) for an equality
+    can leave the hull with no feasible point (the Chebyshev centre of a 2D N = 1000 LAMMPS packing
+    at mu = 1e-3 came back infeasible). ``problem`` (:func:`homogenised_problem`) with ``lam = 1``
+    and only the candidates' slack variables free (capped at 1) maximises their total slack over
+    the feasible set itself: a candidate slack by more than :data:`CONFIRM_SLACK` (times the
+    point's scale) is not implicit, and its optimum joins the relative-interior point ``x``
+    (the mean of the points found). Repeated until no candidate is freed; an optimum of 0 proves
+    the rest implicit (every slack is >= 0). ``auto`` confirms with Clarabel: the slacks only need
+    to be told from 0, and there HiGHS's cold simplex took 13 s per check against Clarabel's ~1 s.
+
+    Parameters
+    ----------
+    problem, form
+        The homogenised problem and the form it was made from.
+    rows, tight
+        Candidate rows of ``form.G`` and candidate cones.
+    x
+        The search's relative-interior point (scaled variables).
+    solver, options
+        As for :func:`find_implicit_equalities`.
+    """
+    n, m, K = form.n_vars, form.G.shape[0], form.n_cones
+    lam = problem.lb.size - 1
+    points = [np.asarray(x, dtype=float)]
+    for _ in range(len(rows) + len(tight)):
+        if not (len(rows) or len(tight)):
+            break
+        lb, ub = problem.lb.copy(), problem.ub.copy()
+        lb[lam] = ub[lam] = 1.0
+        ub[n:n + m + K] = 0.0
+        ub[n + rows] = 1.0
+        ub[n + m + tight] = 1.0
+        cost = np.zeros(lam + 1)
+        cost[n + rows] = -1.0
+        cost[n + m + tight] = -1.0
+        sol, _ = solve_with_fallback(dataclasses.replace(problem, lb=lb, ub=ub), cost,
+                                     "clarabel" if solver.lower() == "auto" else solver, options)
+        if sol.status is not Status.OPTIMAL:
+            break
+        limit = CONFIRM_SLACK * max(1.0, float(np.max(np.abs(sol.x[:n]), initial=0.0)))
+        slack_rows = sol.x[n + rows] > limit
+        slack_cones = sol.x[n + m + tight] > limit
+        if not (slack_rows.any() or slack_cones.any()):
+            break
+        points.append(sol.x[:n])
+        rows, tight = rows[~slack_rows], tight[~slack_cones]
+    return rows, tight, np.mean(points, axis=0)
 
 
 def _homogenised_labels(form: LinearForm, n_rows: int) -> tuple[str, ...]:

@@ -12,7 +12,7 @@ from fneopt.center import chebyshev_center
 from fneopt.cli import main
 from fneopt.errors import InfeasibleError, ModelError
 from fneopt.model import build_model
-from fneopt.polytope import find_implicit_equalities, linear_form, reduce
+from fneopt.polytope import confirm_implicit, find_implicit_equalities, homogenised_problem, linear_form, reduce
 from fneopt.scenes import fcc, groove, triangular
 from fneopt.solve import ConicProblem
 
@@ -61,6 +61,38 @@ def test_implicit_equality_is_found_and_restricted_first():
     assert c.dimension == n - 2
     assert c.radius == pytest.approx(1.0 / np.sqrt((n - 1) * (n - 2)), abs=CENTER_TOL)
     assert c.x[3] == pytest.approx(0.0, abs=CENTER_TOL)
+
+
+def thin_slab(width: float) -> ConicProblem:
+    """The 3-simplex with ``x_2 <= width``: the row x_2 <= width is slack only within ``width``."""
+    G = np.array([[0.0, 0.0, 1.0]])
+    return ConicProblem.from_arrays(A_eq=np.ones((1, 3)), b_eq=[1.0], G=G, h=[width], lb=np.zeros(3))
+
+
+@pytest.mark.parametrize("width", [1e-3, 1e-5])
+def test_a_thin_slab_is_not_an_implicit_equality(width):
+    p = thin_slab(width)
+    imp = find_implicit_equalities(linear_form(p))
+    assert imp.count == 0
+    assert 0 < imp.relative_interior[2] < width
+    c = chebyshev_center(p)
+    # in the plane sum x = 1 the slab is width / sqrt(2/3) wide: the largest ball has half that
+    assert c.dimension == 2 and c.radius == pytest.approx(width * np.sqrt(3 / 8), rel=1e-6)
+
+
+def test_the_confirmation_frees_candidates_that_are_slack_somewhere():
+    # what the homogenised search can leave at 0 when its scale lam would have to reach 1 / width
+    # (the Coulomb rows of a 2D LAMMPS contact at mu = 1e-3): the slab row, slack up to 1e-5, next to
+    # the truly implicit pair x_1 <= 0, x_1 >= 0
+    G = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    form = linear_form(ConicProblem.from_arrays(A_eq=np.ones((1, 3)), b_eq=[1.0], G=G, h=[1e-5, 0.0], lb=np.zeros(3)))
+    problem = homogenised_problem(form)
+    implicit = [1, 3]  # x_1 <= 0 and -x_1 <= 0 (rows of form.G)
+    candidates = np.array([0, *implicit])
+    x_guess = np.array([1.0, 0.0, 0.0])
+    rows, tight, x = confirm_implicit(problem, form, candidates, np.zeros(0, np.int64), x_guess, "auto", None)
+    assert rows.tolist() == implicit and tight.size == 0
+    assert 0 < x[2] < 1e-5 and abs(x[1]) < CENTER_TOL  # slack on the slab, still on the implicit face
 
 
 def test_empty_and_unbounded_sets_raise():
