@@ -39,7 +39,7 @@ BOOTSTRAP = 1000
 PEAK_MEASURES = {
     "eta3_all": "eta_3, <max - min> / <f_n> over all components",
     "eta3_n": "eta_3 of the normal forces, <max - min> / <f_n>",
-    "eta3_n_midrange": "eta_3 of the normal forces, <(max - min) / ((max + min) / 2)> (the seed's normalisation)",
+    "eta3_n_midrange": "eta_3 of the normal forces, <(max - min) / ((max + min) / 2)> (the literature's normalisation)",
     "eta_1": "sqrt(sum Var f_k) / ||<F>||, chains",
     "eta_2": "<||F_a - F_b||> / ||<F>||, chains",
 }
@@ -92,6 +92,15 @@ def _chains_note(at: pd.DataFrame) -> str:
             f"max R-hat {rhat.min():.3f}-{rhat.max():.3f})")
 
 
+def _short_chains(r: pd.DataFrame) -> str:
+    """Where a chain missed its targets: there eta_1 / eta_2 are low estimates (a chain that starts at the centre
+    and has not mixed underestimates the spread)."""
+    ok = r["sampler_ok"].astype(bool).groupby(r["mu"]).all()
+    short = [mu for mu, good in ok.items() if not good]
+    return (f"; chains short of their targets at mu = {', '.join(f'{m:g}' for m in short)}, where the values are "
+            "low estimates (an unmixed chain from the centre underestimates the spread)") if short else ""
+
+
 def _dimension(s: pd.DataFrame, r: pd.DataFrame, dim: int, grid: Sequence[float], rng: np.random.Generator,
                bound_error: float) -> list[str]:
     seeds = r.groupby("mu").size()
@@ -127,7 +136,7 @@ def _dimension(s: pd.DataFrame, r: pd.DataFrame, dim: int, grid: Sequence[float]
             continue
         value = float(z.loc[peak, f"{name}_mean"])
         gaps = f"; no value at mu = {', '.join(f'{m:g}' for m in missing)}" if missing else ""
-        chains = f"; {_chains_note(r[r['mu'] == peak])}" if name.startswith("eta_") else ""
+        chains = f"; {_chains_note(r[r['mu'] == peak])}{_short_chains(r)}" if name.startswith("eta_") else ""
         lines.append(f"{VERDICT[_grid_step(grid, peak, fall_at) <= 1]}: {name} ({meaning}) peaks within one grid step "
                      f"of the steepest fall of z: maximum {value:.4g} at mu = {peak:g}, z falls fastest at "
                      f"mu = {fall_at:g} (in {share:.0%} of {BOOTSTRAP} bootstrap resamples over seeds{chains}{gaps})")

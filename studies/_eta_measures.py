@@ -8,7 +8,7 @@
   DEM's balanced network (a constant of the packing, so the interval is exact for the sample
   mean). Given by component: ``n``, ``t`` (the tangential components: one in 2D, two in 3D,
   averaged per contact) and ``all`` (every component of a contact, averaged per contact).
-- ``eta3_*_midrange``: the seed's normalisation, the mean over contact components of
+- ``eta3_*_midrange``: the force-network literature's normalisation, the mean over contact components of
   ``(max - min) / ((max + min) / 2)`` (components whose midrange is below 1e-9 <f_n> are left out:
   a tangential component with symmetric bounds has midrange ~0).
 - ``eta_1``, ``eta_2`` (uniform samples, :mod:`fneopt.sampling.statistics`):

@@ -10,7 +10,7 @@ and measures how indeterminate the forces are (:mod:`_eta_measures`):
 
 - ``eta3_*``: <(max - min)> / <f_n> of certified bounds (1e-6 <f>) of K random contacts, by
   component (``n``, ``t``, ``all``), with a 95% interval (finite-population t);
-- ``eta3_*_midrange``: the seed's normalisation, per component (max - min) / ((max + min) / 2),
+- ``eta3_*_midrange``: the force-network literature's normalisation, per component (max - min) / ((max + min) / 2),
   averaged;
 - ``eta_1``, ``eta_2``: relative fluctuation of the force vector and mean distance between two
   uniform samples, over ||<F>||, from chains run to ESS >= 200 and R-hat < 1.05 in every
