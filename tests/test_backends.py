@@ -217,3 +217,28 @@ def test_exact_pivots_reach_the_optimum_of_another_objective_from_a_feasible_bas
     assert np.min(A.T @ y + c2) >= -1e-12
     optimum = get_backend("highs", model).open(model).minimize(c2).objective
     assert float(model.b_eq @ y) == pytest.approx(-optimum, abs=1e-9)  # weak duality closes: y proves the optimum
+
+
+def test_exact_pivots_go_on_past_a_hundred_when_the_optimum_needs_them(monkeypatch):
+    """A vertex far from the start (a random objective on a 200-disk packing) needs more than 100 pivots: the
+    cap lets them run to the optimum, proven by weak duality (at 22420 contacts 100 pivots left 58 wrong signs)."""
+    import scipy.sparse.linalg as spla
+
+    from fneopt.scenes.jammed import jammed
+
+    model = build_model(jammed(200, 2, pressure=1e-2, seed=2))
+    session = get_backend("highs", model).open(model)
+    c1, c2 = np.zeros(model.n_vars), -np.random.default_rng(0).random(model.n_vars)
+    c1[3] = -1.0
+    session.minimize(c1)
+    cols, rows, B = session.basis_matrix()
+    A = model.A_eq.tocsc()
+    basis, cost = np.concatenate([cols, A.shape[1] + rows]), -np.concatenate([c2[cols], np.zeros(rows.size)])
+
+    y = highs_backend._exact_pivots(A, model.b_eq, c2, basis, cost, spla.splu(B))
+    assert np.min(A.T @ y + c2) >= -1e-12
+    optimum = get_backend("highs", model).open(model).minimize(c2).objective
+    assert float(model.b_eq @ y) == pytest.approx(-optimum, rel=1e-10)
+    monkeypatch.setattr(highs_backend, "MAX_EXACT_PIVOTS", 100)
+    short = highs_backend._exact_pivots(A, model.b_eq, c2, basis, cost, spla.splu(B))
+    assert np.min(A.T @ short + c2) < -1e-6  # 100 pivots were not enough here

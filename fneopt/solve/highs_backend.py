@@ -46,13 +46,14 @@ STATUS_TABLE: dict[str, Status] = {
 
 PRIMAL_SIMPLEX = 4
 DUAL_SIMPLEX = 1
-#: HiGHS's own multipliers are recomputed from the basis when a reduced cost has the wrong sign beyond this
+#: HiGHS's own multipliers are recomputed from the basis when its wrong-signed reduced costs sum beyond this
 #: (scaled): they are dual feasible only to its tolerance (1e-10), which the certificate pays times the
 #: force bound of every such contact (2e-6 <f> at 22420 contacts; the basis's own: ~1e-12 where it is optimal)
 BASIS_DUALS_FROM = 1e-13
 #: at most this many floating-point simplex pivots on that basis when some reduced cost is still of the wrong sign
-#: (HiGHS stops at its 1e-10 tolerance: 3-14 pivots took a 22420-contact vertex from 2e-6 to 2e-11 <f>)
-MAX_EXACT_PIVOTS = 100
+#: (HiGHS stops at its 1e-10 tolerance: 3-14 pivots took a 22420-contact vertex from 2e-6 to 2e-11 <f>, but a
+#: vertex with 58 wrong signs after its basis solve needed 100-400, ~45 ms each at that size)
+MAX_EXACT_PIVOTS = 1000
 #: smallest entry of the entering column (in the basis) that may leave the basis
 PIVOT_TOLERANCE = 1e-7
 
@@ -166,9 +167,10 @@ class HighsSession(Session):
         enter as their slack columns, so a dependent row keeps a zero multiplier)."""
 
         def wrong_sign(y: np.ndarray) -> float:
+            """The sum of wrong-signed reduced costs: the certificate pays each times its column's bound."""
             reduced = np.asarray(self.model.A_eq.T @ y).ravel() + c  # >= 0 on columns at a finite lower bound
             free = ~np.isfinite(self.model.lb)
-            return float(max(np.max(-reduced[~free], initial=0.0), np.max(np.abs(reduced[free]), initial=0.0)))
+            return float(np.sum(np.maximum(-reduced[~free], 0.0)) + np.sum(np.abs(reduced[free])))
 
         before = wrong_sign(duals)
         found = self.basis_matrix() if before > BASIS_DUALS_FROM else None
