@@ -196,25 +196,45 @@ def test_highs_multipliers_are_recomputed_from_the_basis_when_they_are_not_dual_
     assert float(model.b_eq @ y) == pytest.approx(-outcome.objective, abs=1e-10)  # it proves the optimum
 
 
+def _vertex_of_max_f3(n: int):
+    """A jammed packing of ``n`` disks, its model and the optimal basis of ``max f_3``: the start of the
+    floating-point pivots for another objective (the basis is primal feasible for any)."""
+    from fneopt.scenes.jammed import jammed
+
+    model = build_model(jammed(n, 2, pressure=1e-2, seed=2))
+    c1 = np.zeros(model.n_vars)
+    c1[3] = -1.0
+    session = get_backend("highs", model).open(model)
+    session.minimize(c1)
+    cols, rows, B = session.basis_matrix()
+    return model, np.concatenate([cols, model.n_vars + rows]), B
+
+
+def _basis_cost(model, basis: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """``-c`` on the basic columns, 0 on the basic slacks (entries ``>= n_vars``)."""
+    return -np.concatenate([c, np.zeros(1)])[np.minimum(basis, model.n_vars)]
+
+
+def _pivots(model, basis: np.ndarray, B, c: np.ndarray) -> np.ndarray:
+    """The multipliers the pivots reach for ``min c x`` from ``basis``."""
+    import scipy.sparse.linalg as spla
+
+    return highs_backend._exact_pivots(model.A_eq.tocsc(), model.b_eq, c, basis, _basis_cost(model, basis, c),
+                                       spla.splu(B))
+
+
 def test_exact_pivots_reach_the_optimum_of_another_objective_from_a_feasible_basis():
     """The floating-point pivots are a primal simplex: from the optimal basis of one objective (primal
     feasible for any other) they reach the optimum of a second one, proven by its multipliers."""
-    from fneopt.scenes.jammed import jammed
-
-    model = build_model(jammed(40, 2, pressure=1e-2, seed=2))
-    session = get_backend("highs", model).open(model)
-    c1, c2 = np.zeros(model.n_vars), np.zeros(model.n_vars)
-    c1[3], c2[11] = -1.0, -1.0
-    session.minimize(c1)
     import scipy.sparse.linalg as spla
 
-    cols, rows, B = session.basis_matrix()
-    A = model.A_eq.tocsc()
-    cost = -np.concatenate([c2[cols], np.zeros(rows.size)])
-    start = spla.splu(B).solve(cost, trans="T")
-    assert np.min(A.T @ start + c2) < -1e-6  # not optimal for c2
-    y = highs_backend._exact_pivots(A, model.b_eq, c2, np.concatenate([cols, A.shape[1] + rows]), cost, spla.splu(B))
-    assert np.min(A.T @ y + c2) >= -1e-12
+    model, basis, B = _vertex_of_max_f3(40)
+    c2 = np.zeros(model.n_vars)
+    c2[11] = -1.0
+    start = spla.splu(B).solve(_basis_cost(model, basis, c2), trans="T")
+    assert np.min(model.A_eq.T @ start + c2) < -1e-6  # not optimal for c2
+    y = _pivots(model, basis, B, c2)
+    assert np.min(model.A_eq.T @ y + c2) >= -1e-12
     optimum = get_backend("highs", model).open(model).minimize(c2).objective
     assert float(model.b_eq @ y) == pytest.approx(-optimum, abs=1e-9)  # weak duality closes: y proves the optimum
 
@@ -222,23 +242,12 @@ def test_exact_pivots_reach_the_optimum_of_another_objective_from_a_feasible_bas
 def test_exact_pivots_go_on_past_a_hundred_when_the_optimum_needs_them(monkeypatch):
     """A vertex far from the start (a random objective on a 200-disk packing) needs more than 100 pivots: the
     cap lets them run to the optimum, proven by weak duality (at 22420 contacts 100 pivots left 58 wrong signs)."""
-    import scipy.sparse.linalg as spla
-
-    from fneopt.scenes.jammed import jammed
-
-    model = build_model(jammed(200, 2, pressure=1e-2, seed=2))
-    session = get_backend("highs", model).open(model)
-    c1, c2 = np.zeros(model.n_vars), -np.random.default_rng(0).random(model.n_vars)
-    c1[3] = -1.0
-    session.minimize(c1)
-    cols, rows, B = session.basis_matrix()
-    A = model.A_eq.tocsc()
-    basis, cost = np.concatenate([cols, A.shape[1] + rows]), -np.concatenate([c2[cols], np.zeros(rows.size)])
-
-    y = highs_backend._exact_pivots(A, model.b_eq, c2, basis, cost, spla.splu(B))
-    assert np.min(A.T @ y + c2) >= -1e-12
+    model, basis, B = _vertex_of_max_f3(200)
+    c2 = -np.random.default_rng(0).random(model.n_vars)
+    y = _pivots(model, basis, B, c2)
+    assert np.min(model.A_eq.T @ y + c2) >= -1e-12
     optimum = get_backend("highs", model).open(model).minimize(c2).objective
     assert float(model.b_eq @ y) == pytest.approx(-optimum, rel=1e-10)
     monkeypatch.setattr(highs_backend, "MAX_EXACT_PIVOTS", 100)
-    short = highs_backend._exact_pivots(A, model.b_eq, c2, basis, cost, spla.splu(B))
-    assert np.min(A.T @ short + c2) < -1e-6  # 100 pivots were not enough here
+    short = _pivots(model, basis, B, c2)
+    assert np.min(model.A_eq.T @ short + c2) < -1e-6  # 100 pivots were not enough here
