@@ -655,8 +655,12 @@ class RowSpace:
 
     @property
     def null_dimension(self) -> int:
-        """Dimension of ``null(A)``: ``n - m + (dependent rows)``."""
-        return min(max(self.n - self.m, 0) + self.n_dependent, self.n)
+        """Dimension of ``null(A)``: ``n - rank(A) = n - m + (dependent rows)``, for any shape of ``A``.
+
+        ``n_dependent`` counts the pivots of ``A_s A_s^T + delta I`` near ``delta``, which is
+        ``m - rank(A)`` whether ``A`` has more rows than columns or fewer.
+        """
+        return min(max(self.n - self.m + self.n_dependent, 0), self.n)
 
     def project_null(self, X: np.ndarray) -> np.ndarray:
         """``X`` (n x r) projected onto ``null(A)`` in place, ``X - A_s^T K^-1 A_s X`` (blocks of columns)."""

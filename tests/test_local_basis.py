@@ -75,6 +75,33 @@ def test_dependent_and_zero_rows_are_allowed():
     assert _projector_gap(lb.basis.toarray(), dense) < 1e-8
 
 
+def test_more_rows_than_variables():
+    """A tall system (rows > variables, many dependent) gets the null dimension ``n - rank``."""
+    rng = np.random.default_rng(2)
+    A = sp.random(20, 40, density=0.15, random_state=3, format="csr")
+    A = sp.vstack([A, sp.csr_matrix(rng.standard_normal((30, 20)) @ A.toarray())], format="csr")   # 50 x 40
+    assert A.shape[0] > A.shape[1]
+    lb = local_null_basis(A)
+    assert lb.dim == 40 - np.linalg.matrix_rank(A.toarray())
+    _, dense = affine_hull(A, np.zeros(A.shape[0]), rng.standard_normal(40), method="dense")
+    assert _projector_gap(lb.basis.toarray(), dense) < 1e-8
+
+
+def test_local_walk_on_a_lattice_with_more_hull_rows_than_variables():
+    """triangular(4) under a uniaxial stress: 48 variables, 51 hull rows; the local walk samples it."""
+    from fneopt.scenes.lattices import triangular
+
+    model = build_model(triangular(4), mu=None, stress=np.array([[1.0, 0.0], [0.0, 0.0]]))
+    local = reduce_local(model)
+    form = linear_form(model)
+    eqs = hull_equalities(form, find_implicit_equalities(form))
+    assert eqs.A_hull.shape[0] > eqs.A_hull.shape[1]
+    _, dense = affine_hull(eqs.A_hull, eqs.b_hull, np.zeros(form.n_vars), method="dense")
+    assert local.dim == dense.shape[1] == 3
+    run = _quiet(model, 400, seed=1, method="local")
+    assert run.max_violation()["equality"] < SAMPLE_TOL
+
+
 def _moments_agree(a, b) -> None:
     """Per-variable means and standard deviations of two runs within AGREE_SE standard errors (ESS-based)."""
     xa, xb = a.x, b.x
