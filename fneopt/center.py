@@ -26,14 +26,16 @@ Units: ``radius`` is in force units (the scaled radius times ``force_scale``); f
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 
-from fneopt.errors import ModelError, require_model
+from fneopt.errors import ModelError, VerificationError, require_model
 from fneopt.model import ForceModel, Residuals
 from fneopt.polytope import ReducedPolytope, Target, reduce, solve_with_fallback, zero_force_contacts
 from fneopt.solve import ConicProblem, SolverOptions, Status
@@ -156,11 +158,79 @@ def chebyshev_center(target: Target, *, solver: str = "auto", options: SolverOpt
     n, K = poly.n_vars, len(poly.cones)
     if poly.dim == 0:
         x = poly.x0.copy()
+        _check_point(poly, x)
         return _result(target, poly, x, 0.0, 0.0, "none", start)
 
     # variables: x (n), r (1), q (K) with q_k = x_n,k - (kappa_k / mu) r and ||x_t,k|| <= mu q_k
     kappa = cone_kappa(poly)
     r_col = n
+    problem = _center_problem(poly, kappa)
+    # solved in y = x / D (tangential forces and r over t = min(mu, 1), rows of unit norm): a Coulomb
+    # slab ~mu fn wide, and the radius with it, then sit on the normal forces' scale, where the
+    # solvers' tolerances resolve them (at mu = 1e-8 HiGHS returned radius 0 and fn < 0 unscaled)
+    t = min(form.friction, 1.0) if form.friction > 0 and len(form.tangent) else 1.0
+    D = np.ones(n + 1 + K)
+    D[form.tangent] = t
+    D[r_col] = t
+    scaled = _scaled_problem(problem, D, form.mu / t if K else form.mu)
+    cost = np.zeros(n + 1 + K)
+    cost[r_col] = -1.0
+    sol, backend_name = solve_with_fallback(scaled, cost, solver, options)  # INACCURATE: re-solved elsewhere
+    if sol.status is Status.UNBOUNDED:
+        raise ModelError("the feasible set is unbounded within its affine hull: balls of any radius fit "
+                         "(impose a stress or pressure, or bound the forces)")
+    z = sol.x * D
+    x = z[:n]
+    # the centre in hull coordinates, re-projected so the equalities hold to rounding: in the metric of
+    # y, so that the solver's equality residual (on the normal forces' scale) does not move the
+    # tangential forces by more than their own tolerance
+    w = poly.to_reduced(x) if t == 1.0 else _reduced_in_metric(poly, x, D[:n])
+    radius_scaled = max(0.0, float(z[r_col]))
+    margin = _margin(poly, w, radius_scaled, kappa)
+    _check_inside(poly, w, radius_scaled, margin, kappa, backend_name)
+    return _result(target, poly, poly.to_full(w), radius_scaled, margin, backend_name, start, w)
+
+
+def _reduced_in_metric(poly: ReducedPolytope, x: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """Hull coordinates ``w`` minimising ``||(x0 + B w - x) / D||`` (least squares by QR, not normal equations)."""
+    return scipy.linalg.lstsq(poly.basis / D[:, None], (x - poly.x0) / D, check_finite=False)[0]
+
+
+#: a 0-dimensional hull's point is accepted with every row violated by at most this (times max(1, |x|))
+POINT_RTOL = 1e-9
+
+
+def _check_point(poly: ReducedPolytope, x: np.ndarray) -> None:
+    """Raise :class:`VerificationError` unless ``x`` (the only point of a 0-dimensional hull) is feasible.
+
+    Checked on the full-space rows and cones (those constant on the hull are left out of the reduced
+    rows, so nothing else checks them); Coulomb rows and cones against their own scale ``mu |x_n|``.
+    """
+    form = poly.form
+    scale = max(1.0, float(np.max(np.abs(x), initial=0.0)))
+    eq = float(np.max(np.abs(form.A_eq @ x - form.b_eq), initial=0.0))
+    viol = form.G @ x - form.h
+    if len(form.tangent) and form.friction > 0:
+        # rows touching tangential variables (Coulomb) are judged against mu times the normal forces
+        touches = np.asarray(abs(form.G)[:, form.tangent].sum(axis=1)).ravel() > 0
+        viol = np.where(touches, viol / max(form.friction, 1e-300), viol)
+    worst = max(eq, float(np.max(viol, initial=0.0)))
+    if form.n_cones:
+        cone = np.linalg.norm(x[form.cone_tangent], axis=1) - form.mu * x[form.cone_normal]
+        worst = max(worst, float(np.max(cone, initial=0.0)) / form.mu)
+    if worst > POINT_RTOL * scale:
+        raise VerificationError(f"the only point of the 0-dimensional hull violates the constraints by {worst:.2e} "
+                                f"(scaled; Coulomb rows relative to mu): not a verified point")
+
+
+#: the centre is accepted when every constraint is at least ``(1 - CENTER_RTOL) r`` away (within the hull)
+CENTER_RTOL = 1e-3
+
+
+def _center_problem(poly: ReducedPolytope, kappa: np.ndarray) -> ConicProblem:
+    """The centre's optimisation in the full space: ``(x, r, q)``, maximise ``r`` (module docstring)."""
+    form = poly.form
+    n, K = poly.n_vars, len(poly.cones)
     lin_rows = poly.rows
     G_parts, h_parts = [], []
     if len(lin_rows):
@@ -186,22 +256,45 @@ def chebyshev_center(target: Target, *, solver: str = "auto", options: SolverOpt
     b = np.concatenate([poly.b_hull, np.zeros(K)])
     lb = np.concatenate([np.full(n, -np.inf), [0.0], np.full(K, -np.inf)])
     ub = np.full(n + 1 + K, np.inf)
-    problem = ConicProblem(A_eq=A, b_eq=b, G=G, h=h, lb=lb, ub=ub,
-                           soc_normal=np.arange(K) + n + 1, soc_tangent=form.cone_tangent[poly.cones].copy(), mu=form.mu,
-                           eq_labels=tuple(f"equality {k}" for k in range(A.shape[0])),
-                           ineq_labels=tuple(f"inequality {k}" for k in range(G.shape[0])))
-    cost = np.zeros(n + 1 + K)
-    cost[r_col] = -1.0
-    sol, backend_name = solve_with_fallback(problem, cost, solver, options)  # INACCURATE: re-solved elsewhere
-    if sol.status is Status.UNBOUNDED:
-        raise ModelError("the feasible set is unbounded within its affine hull: balls of any radius fit "
-                         "(impose a stress or pressure, or bound the forces)")
-    x = sol.x[:n]
-    # the centre in hull coordinates, re-projected so the equalities hold to rounding
-    w = poly.to_reduced(x)
-    radius_scaled = max(0.0, float(sol.x[r_col]))
-    return _result(target, poly, poly.to_full(w), radius_scaled, _margin(poly, w, radius_scaled, kappa),
-                   backend_name, start, w)
+    return ConicProblem(A_eq=A, b_eq=b, G=G, h=h, lb=lb, ub=ub,
+                        soc_normal=np.arange(K) + n + 1, soc_tangent=form.cone_tangent[poly.cones].copy(), mu=form.mu,
+                        eq_labels=tuple(f"equality {k}" for k in range(A.shape[0])),
+                        ineq_labels=tuple(f"inequality {k}" for k in range(G.shape[0])))
+
+
+def _scaled_problem(problem: ConicProblem, D: np.ndarray, mu: float) -> ConicProblem:
+    """``problem`` in ``y = x / D`` with every row of unit norm (``D`` > 0; the cones' mu becomes ``mu``)."""
+    if np.all(D == 1.0):
+        return problem
+
+    def unit(M, rhs):
+        M = sp.csr_matrix(M @ sp.diags(D))
+        norms = np.sqrt(np.asarray(M.multiply(M).sum(axis=1)).ravel())
+        norms[norms == 0] = 1.0
+        return sp.csr_matrix(sp.diags(1.0 / norms) @ M), np.asarray(rhs, dtype=float) / norms
+
+    A, b = unit(problem.A_eq, problem.b_eq)
+    G, h = unit(problem.G, problem.h)
+    return dataclasses.replace(problem, A_eq=A, b_eq=b, G=G, h=h, lb=problem.lb / D, ub=problem.ub / D, mu=mu)
+
+
+def _check_inside(poly: ReducedPolytope, w: np.ndarray, r: float, margin: float, kappa: np.ndarray,
+                  backend: str) -> None:
+    """Raise :class:`VerificationError` unless the ball of radius ``r`` at ``w`` lies inside (to ``CENTER_RTOL``).
+
+    The margin is measured on the polytope itself (every row's distance in the hull), not on the
+    solver's problem: a centre is never reported with a constraint closer than ``(1 - CENTER_RTOL) r``,
+    and never with radius 0 in a hull of dimension > 0 (the implicit equalities were imposed, so
+    the relative interior is not empty).
+    """
+    if r > 0 and margin >= -CENTER_RTOL * r:
+        return
+    if r <= 0:
+        raise VerificationError(f"the Chebyshev centre from {backend} has radius 0 in a {poly.dim}-dimensional hull "
+                                f"(distance to the nearest constraint {margin:.2e}, scaled): the polytope is thinner "
+                                "than the solver resolves")
+    raise VerificationError(f"the Chebyshev centre from {backend} comes within {r + margin:.3e} (scaled) of a constraint "
+                            f"for radius {r:.3e}: not a verified centre")
 
 
 def cone_kappa(poly: ReducedPolytope) -> np.ndarray:

@@ -100,6 +100,11 @@ class LinearForm:
     mu: float
     #: one label per row of ``A_eq`` (the model's: "force x grain 3", "stress xx", ...)
     eq_labels: tuple[str, ...] = ()
+    #: tangential (friction) variables, whose range is ~ mu times the normal forces' (see
+    #: :func:`friction_scaled`); empty for frictionless models and plain problems without cones
+    tangent: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    #: the friction coefficient bounding ``|x[tangent]|`` by ``friction`` times the normal forces (0: none)
+    friction: float = 0.0
 
     @property
     def n_vars(self) -> int:
@@ -135,18 +140,58 @@ def linear_form(target: Target) -> LinearForm:
     h = np.concatenate([np.asarray(target.h, dtype=float), -lb[lo], ub[hi]])
     base = list(target.ineq_labels) if len(target.ineq_labels) == target.G.shape[0] else [
         f"inequality {k}" for k in range(target.G.shape[0])]
-    if isinstance(target, ForceModel):
-        names = _variable_names(target)
-    else:
-        names = [f"x[{k}]" for k in range(n)]
-    labels = base + [f"{names[k]} >= {lb[k]:g}" for k in lo] + [f"{names[k]} <= {ub[k]:g}" for k in hi]
-    bound_var = np.concatenate([np.full(target.G.shape[0], -1), lo, hi]).astype(np.int64)
     cone_n = np.asarray(target.soc_normal, dtype=np.int64).reshape(-1)
     cone_t = np.asarray(target.soc_tangent, dtype=np.int64).reshape(-1, 2)
+    if isinstance(target, ForceModel):
+        names = _variable_names(target)
+        tangent = np.arange(target.n_contacts, n, dtype=np.int64) if target.frictional else cone_t.ravel()
+        friction = float(target.mu) if target.frictional else 0.0
+    else:
+        names = [f"x[{k}]" for k in range(n)]
+        tangent = cone_t.ravel()
+        friction = float(target.mu) if len(cone_n) else 0.0
+    labels = base + [f"{names[k]} >= {lb[k]:g}" for k in lo] + [f"{names[k]} <= {ub[k]:g}" for k in hi]
+    bound_var = np.concatenate([np.full(target.G.shape[0], -1), lo, hi]).astype(np.int64)
     n_eq = target.A_eq.shape[0]
     eq_labels = tuple(target.eq_labels) if len(target.eq_labels) == n_eq else tuple(f"equality {k}" for k in range(n_eq))
     return LinearForm(sp.csr_matrix(target.A_eq), np.asarray(target.b_eq, dtype=float), G, h, tuple(labels),
-                      bound_var, cone_n, cone_t, float(target.mu) if len(cone_n) else 0.0, eq_labels)
+                      bound_var, cone_n, cone_t, float(target.mu) if len(cone_n) else 0.0, eq_labels,
+                      np.unique(tangent).astype(np.int64), friction)
+
+
+def friction_scaled(form: LinearForm, mu: float) -> tuple[LinearForm, np.ndarray]:
+    """The same set in variables ``y = x / D`` whose rows all have a slack on the normal forces' scale.
+
+    A Coulomb row ``ft - mu fn <= 0`` is slack by at most ~``2 mu fn``: at mu = 1e-8 that is below any
+    solver's tolerance, and a threshold on the scale of ``x`` takes every Coulomb row for an implicit
+    equality (a 2D N = 200 packing at mu = 1e-8 came out 0-dimensional, its "centre" with fn down to
+    -0.06 <f>). With ``D = mu`` on the tangential variables (:attr:`LinearForm.tangent`, for mu < 1)
+    and every row scaled to unit norm, the row reads ``u - fn <= 0`` (``u = ft / mu``) and its slack
+    ranges over ~``fn``; the cones become ``||u|| <= y_n``. The map is linear and invertible, so
+    implicit equalities (and which cones sit at their apex or on one ray) are the same in ``y``;
+    lengths are not, so only the search uses it.
+
+    Returns
+    -------
+    scaled, D
+        The form in ``y`` (row order and labels unchanged) and the per-variable scale (``x = D y``).
+    """
+    D = np.ones(form.n_vars)
+    t = min(float(mu), 1.0)
+    if not (len(form.tangent) and 0 < t < 1):
+        return form, D
+    D[form.tangent] = t
+    A, b = _unit_rows(sp.csr_matrix(form.A_eq @ sp.diags(D)), form.b_eq)
+    G, h = _unit_rows(sp.csr_matrix(form.G @ sp.diags(D)), form.h)
+    scaled = dataclasses.replace(form, A_eq=A, b_eq=b, G=G, h=h, mu=form.mu / t if form.n_cones else form.mu)
+    return scaled, D
+
+
+def _unit_rows(M: sp.csr_matrix, rhs: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Rows of ``M x <= rhs`` (or ``=``) divided by their Euclidean norms (zero rows left as they are)."""
+    norms = np.sqrt(np.asarray(M.multiply(M).sum(axis=1)).ravel())
+    norms[norms == 0] = 1.0
+    return sp.csr_matrix(sp.diags(1.0 / norms) @ M), np.asarray(rhs, dtype=float) / norms
 
 
 def _variable_names(model: ForceModel) -> list[str]:
@@ -201,6 +246,8 @@ def find_implicit_equalities(form: LinearForm, solver: str = "auto", options: So
     SolverError, VerificationError
         The optimisation failed.
     """
+    original = form
+    form, D = friction_scaled(original, original.friction)
     n, m, K = form.n_vars, form.G.shape[0], form.n_cones
     problem = homogenised_problem(form)
     cost = np.zeros(problem.lb.size)
@@ -215,14 +262,15 @@ def find_implicit_equalities(form: LinearForm, solver: str = "auto", options: So
     rows, tight, x = confirm_implicit(problem, form, rows, tight, x, solver, options)
     apex, ray, dirs = [], [], []
     typical = max(1.0, float(np.max(np.abs(x), initial=0.0)))
-    for k in tight:  # x_n within the confirmation's resolution of 0 (Clarabel leaves ~1e-8): the apex
+    for k in tight:  # y_n within the confirmation's resolution of 0 (Clarabel leaves ~1e-8): the apex
         xt = x[form.cone_tangent[k]]
         if x[form.cone_normal[k]] <= CONFIRM_SLACK * typical:
             apex.append(k)
         else:
             ray.append(k)
-            dirs.append(xt / max(np.linalg.norm(xt), 1e-300))
-    x = _on_implicit_faces(form, x, rows, np.asarray(apex, dtype=np.int64))
+            dirs.append(xt / max(np.linalg.norm(xt), 1e-300))  # D scales both tangents alike: same u
+    form = original
+    x = _on_implicit_faces(form, x * D, rows, np.asarray(apex, dtype=np.int64))
     labels = [form.labels[r] + " (implicit equality)" for r in rows]
     labels += [f"cone {k} at its apex" for k in apex] + [f"cone {k} on one surface ray" for k in ray]
     return ImplicitEqualities(rows.astype(np.int64), np.asarray(apex, dtype=np.int64), np.asarray(ray, dtype=np.int64),

@@ -22,7 +22,7 @@ import scipy.sparse as sp
 
 from fneopt.errors import require_model
 from fneopt.model import ForceModel
-from fneopt.polytope import find_implicit_equalities, linear_form, zero_force_contacts
+from fneopt.polytope import find_implicit_equalities, hull_equalities, linear_form, zero_force_contacts
 
 #: largest rows x columns for the dense rank-revealing QR (about 400 MB of float64)
 DENSE_RANK_LIMIT = 5e7
@@ -46,6 +46,10 @@ class ForceSpace:
     variables: int
     equality_rows: int
     rank: int | None
+    #: dimension of the polytope itself: N_w less the rank the implicit equalities add (None: rank skipped)
+    dimension: int | None = None
+    #: inequalities (and cones) that hold with equality on the whole set
+    n_implicit_equalities: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -64,6 +68,8 @@ class ForceSpace:
             "variables": self.variables,
             "equality_rows": self.equality_rows,
             "rank": self.rank,
+            "dimension": self.dimension,
+            "n_implicit_equalities": self.n_implicit_equalities,
         }
 
 
@@ -106,8 +112,10 @@ def force_space(model: ForceModel, implicit: bool = True) -> ForceSpace:
     Returns
     -------
     ForceSpace
-        Counts of the network and the model, ``n_w`` (None where the rank is skipped) and the
-        contacts that can only carry zero force (input contact ids; empty with ``implicit=False``).
+        Counts of the network and the model, ``n_w`` (None where the rank is skipped), the
+        contacts that can only carry zero force (input contact ids; empty with ``implicit=False``)
+        and the polytope's own dimension (``n_w`` less what its implicit equalities remove: the
+        dimension ``center`` and ``sample`` work in).
 
     Raises
     ------
@@ -126,7 +134,16 @@ def force_space(model: ForceModel, implicit: bool = True) -> ForceSpace:
     n_free = int(np.sum(free & (net.contacts_per_grain() > 0)))
     d_f = net.dim if frictional else 1
     counting = 0.5 * (z - z_iso) * d_f * n_free
-    zeros = implicit_zero_contacts(model) if implicit else ()
+    zeros: tuple[int, ...] = ()
+    dimension, n_implicit = n_w, 0
+    if implicit and model.n_contacts:
+        form = linear_form(model)
+        imp = find_implicit_equalities(form)
+        zeros = zero_force_contacts(model, form, imp)
+        n_implicit = imp.count
+        if n_w is not None:
+            hull_rank, _ = matrix_rank(hull_equalities(form, imp).A_hull) if imp.count else (rank, "qr")
+            dimension = None if hull_rank is None else model.n_vars - hull_rank
     return ForceSpace(
         grains=model.input_grains,
         contacts=model.input_contacts,
@@ -142,4 +159,6 @@ def force_space(model: ForceModel, implicit: bool = True) -> ForceSpace:
         variables=model.n_vars,
         equality_rows=int(model.A_eq.shape[0]),
         rank=rank,
+        dimension=dimension,
+        n_implicit_equalities=n_implicit,
     )
