@@ -423,9 +423,13 @@ class Balanceability:
         """One line for users."""
         if self.balanceable:
             return "a non-zero balanced network exists on these contacts"
+        head = "no non-zero balanced network exists on these contacts: "
+        if not self.heaviest_grains:
+            # no certificate names a grain: every contact went with the rattlers (or the LP had no rows)
+            return head + (f"pruning {self.pruned_grains} rattler grains left no contact that can carry force"
+                           if self.pruned_grains else "every balanced, non-cohesive, Coulomb network is zero")
         heavy = ", ".join(f"{g} ({w:.3g})" for g, w in self.heaviest_grains)
-        return ("no non-zero balanced network exists on these contacts: every balanced, non-cohesive, Coulomb "
-                f"network is zero (certificate weighs grains {heavy or '-'} most)")
+        return head + f"every balanced, non-cohesive, Coulomb network is zero (certificate weighs grains {heavy} most)"
 
     def as_dict(self) -> dict[str, Any]:
         return {"balanceable": self.balanceable, "max_mean_fn": self.max_mean_fn,

@@ -39,9 +39,10 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg
 
-from fneopt.errors import ModelError, SolverError, VerificationError, require_model
+from fneopt.errors import FneoptError, InfeasibleError, ModelError, SolverError, VerificationError, require_model
 from fneopt.model import ForceModel
 from fneopt.solve import ConicProblem, Solution, SolverOptions, Status, VerifyTolerance, get_backend, minimize
+from fneopt.solve.verified import describe_imposed
 
 Target = ForceModel | ConicProblem
 
@@ -105,6 +106,9 @@ class LinearForm:
     tangent: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     #: the friction coefficient bounding ``|x[tangent]|`` by ``friction`` times the normal forces (0: none)
     friction: float = 0.0
+    #: what the target imposes, in its own words and units ("no force network balances wall loads
+    #: {...}, mu = 0.4"): the message of an empty set, whichever solve finds it empty
+    imposed: str = "the constraints have no common point"
 
     @property
     def n_vars(self) -> int:
@@ -156,7 +160,7 @@ def linear_form(target: Target) -> LinearForm:
     eq_labels = tuple(target.eq_labels) if len(target.eq_labels) == n_eq else tuple(f"equality {k}" for k in range(n_eq))
     return LinearForm(sp.csr_matrix(target.A_eq), np.asarray(target.b_eq, dtype=float), G, h, tuple(labels),
                       bound_var, cone_n, cone_t, float(target.mu) if len(cone_n) else 0.0, eq_labels,
-                      np.unique(tangent).astype(np.int64), friction)
+                      np.unique(tangent).astype(np.int64), friction, describe_imposed(target))
 
 
 def friction_scaled(form: LinearForm, mu: float) -> tuple[LinearForm, np.ndarray]:
@@ -252,7 +256,17 @@ def find_implicit_equalities(form: LinearForm, solver: str = "auto", options: So
     problem = homogenised_problem(form)
     cost = np.zeros(problem.lb.size)
     cost[n:n + m + K] = -1.0
-    sol, _ = solve_with_fallback(problem, cost, solver, options)
+    try:
+        sol, _ = solve_with_fallback(problem, cost, solver, options)
+    except InfeasibleError as exc:
+        if not exc.rows:  # Clarabel proves emptiness without naming rows: a HiGHS Farkas ray names them
+            _raise_if_empty(original)
+        raise InfeasibleError(original.imposed, exc.rows) from None
+    except (SolverError, VerificationError):
+        # an empty set can stall the homogenised search (kSolveError, iteration limits) instead of
+        # being proven empty: a plain feasibility solve of the set itself decides
+        _raise_if_empty(original)
+        raise
     if sol.status is not Status.OPTIMAL:
         raise ModelError("the implicit-equality search came back unbounded; the constraints are inconsistent")
     z = sol.x
@@ -275,6 +289,28 @@ def find_implicit_equalities(form: LinearForm, solver: str = "auto", options: So
     labels += [f"cone {k} at its apex" for k in apex] + [f"cone {k} on one surface ray" for k in ray]
     return ImplicitEqualities(rows.astype(np.int64), np.asarray(apex, dtype=np.int64), np.asarray(ray, dtype=np.int64),
                               np.asarray(dirs, dtype=float).reshape(-1, 2), tuple(labels), x)
+
+
+def _raise_if_empty(form: LinearForm) -> None:
+    """Raise :class:`InfeasibleError` (in the form's own words) when a feasibility solve proves ``form`` empty.
+
+    HiGHS for LPs, Clarabel with cones; any other outcome returns (the caller raises its own error).
+    """
+    problem = ConicProblem(A_eq=form.A_eq, b_eq=form.b_eq, G=form.G, h=form.h, lb=np.full(form.n_vars, -np.inf),
+                           ub=np.full(form.n_vars, np.inf), soc_normal=form.cone_normal, soc_tangent=form.cone_tangent,
+                           mu=form.mu, eq_labels=form.eq_labels, ineq_labels=form.labels)
+    backend = get_backend("clarabel" if problem.has_cones else "highs", problem)
+    try:
+        outcome = backend.open(problem, None).minimize(np.zeros(form.n_vars))  # type: ignore[arg-type]
+    except FneoptError:
+        return
+    if outcome.status is Status.INFEASIBLE:
+        rows: tuple[str, ...] = ()
+        weight = None if outcome.farkas_eq is None else np.abs(np.asarray(outcome.farkas_eq, dtype=float))
+        if weight is not None and len(weight) == len(form.eq_labels) and weight.max(initial=0) > 0:
+            top = np.argsort(-weight)[:3]
+            rows = tuple(form.eq_labels[k] for k in top if weight[k] > 1e-9 * weight.max())
+        raise InfeasibleError(form.imposed, rows)
 
 
 def _on_implicit_faces(form: LinearForm, x: np.ndarray, rows: np.ndarray, apex: np.ndarray) -> np.ndarray:
@@ -414,8 +450,9 @@ def solve_with_fallback(problem: ConicProblem, cost: np.ndarray, solver: str = "
                         options: SolverOptions | None = None) -> tuple[Solution, str]:
     """Verified minimum of ``cost @ x`` over ``problem`` and the name of the backend that found it.
 
-    The backend is :func:`pick_backend`'s. A stop short of its tolerance (status INACCURATE, e.g.
-    Clarabel's AlmostSolved on a thin polytope, or its iteration cap on an empty one), or an
+    The backend is :func:`pick_backend`'s. Any failure but a proof of infeasibility (a stop short
+    of its tolerance, status INACCURATE, e.g. Clarabel's AlmostSolved on a thin polytope, its
+    iteration cap on an empty one, HiGHS's kSolveError on an empty walled frame), or an
     'optimal' point that fails verification
     (HiGHS on the homogenised implicit-equality LP of a polytope ~1e-6 from empty: the scale
     ``lam`` ~ 1e6 turns its relative feasibility tolerance into absolute residuals ~1e-6), is
@@ -426,16 +463,14 @@ def solve_with_fallback(problem: ConicProblem, cost: np.ndarray, solver: str = "
     InfeasibleError
         The set is empty.
     SolverError, VerificationError
-        Both solves failed (or the first failed otherwise than INACCURATE or verification).
+        Both solves failed.
     """
     backend = pick_backend(solver, problem)
     session = backend.open(problem, options)  # type: ignore[arg-type]
     tol = VerifyTolerance(backend.default_verify, backend.default_verify)
     try:
         return minimize(session, cost, tol), backend.name
-    except (SolverError, VerificationError) as exc:
-        if isinstance(exc, SolverError) and exc.status not in (Status.INACCURATE.value, Status.ITERATION_LIMIT.value):
-            raise
+    except (SolverError, VerificationError):
         name, fb_options = fallback_backend(problem, backend.name)
         fb = get_backend(name, problem)  # type: ignore[arg-type]
         fb_tol = VerifyTolerance(fb.default_verify, fb.default_verify)

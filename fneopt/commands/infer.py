@@ -36,6 +36,10 @@ def cmd_infer(args: argparse.Namespace) -> int:
     from fneopt.inference import infer_forces, measured_components
     from fneopt.io import save_network
 
+    if args.gravity is None and (args.density is not None or args.thickness is not None):
+        given = " and ".join(o for o, v in (("--density", args.density), ("--thickness", args.thickness)) if v is not None)
+        raise ModelError(f"{given} sets the grains' masses for --gravity; without --gravity it has no effect: "
+                         "give --gravity G or drop it")
     net = load(args.network)
     fn, _ = measured_components(net)
     mean_fn = float(np.mean(fn)) if fn.size else 0.0
@@ -93,7 +97,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("network", help="network file with measured forces (contacts.force)")
     p.add_argument("--sigma-n", required=True, help="error of measured normal forces: force units, or 10%% of <fn>")
     p.add_argument("--sigma-t", default=None, help="error of measured tangential forces (default: --sigma-n)")
-    p.add_argument("--mu", type=float, default=None,
+    p.add_argument("--mu", type=nonnegative_float, default=None,
                    help="Coulomb coefficient (default: the file's metadata mu, else frictionless)")
     p.add_argument("--stress", choices=("free", "measured"), default="free",
                    help="free: balance only; measured: also impose the stress of the measured forces")
@@ -110,7 +114,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="grain density for --gravity (default: the metadata's 'density')")
     p.add_argument("--thickness", type=positive_float, default=None,
                    help="2D: disk thickness for --gravity (default: the metadata's 'thickness')")
-    p.add_argument("--tolerance", type=float, default=None, help="solver tolerance (OSQP 1e-7, Clarabel 1e-10)")
+    p.add_argument("--tolerance", type=positive_float, default=None, help="solver tolerance (OSQP 1e-7, Clarabel 1e-10)")
     p.add_argument("--out", default=None, help="write the network with the inferred forces (.json or CSV folder)")
     p.add_argument("--changes", default=None, help="write the per-contact table (CSV, indexed by contact)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

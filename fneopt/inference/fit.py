@@ -286,7 +286,8 @@ def infer_forces(
     if model.has_cones and solver == "osqp":
         raise ModelError("OSQP takes linear constraints only: 3D friction needs --solver clarabel")
     problem = _problem(fitted, model, S, s, measured, sigma_balance)
-    fit, x, polished = _solve(problem, solver, tolerance, network.source)
+    fit, x, polished = _solve(problem, solver, tolerance, network.source,
+                              _imposed(network, gravity, stress, model.mu if model.frictional else 0.0))
     target = None
     if stress == "measured":
         target = model.stress if network.periodic else love_weber_stress(network, network.recorded_force)
@@ -300,13 +301,35 @@ def infer_forces(
 OSQP_MAX_ITER = 10000
 
 
-def _solve(problem: FitProblem, solver: str, tolerance: float | None, source: str) -> tuple[Fit, np.ndarray, str]:
-    """The verified optimum: the solver's point or its polish; OSQP that stalls or misses goes to Clarabel."""
+def _imposed(net: Network, gravity: float | None, stress: str, mu: float) -> str:
+    """What the exact-balance fit imposes, in the user's words (for the one message of an empty set)."""
+    parts = []
+    if gravity is not None:
+        parts.append(f"gravity {gravity:g}")
+    elif np.any(net.load != 0):
+        parts.append("the grain loads")
+    if stress == "measured":
+        parts.append("the measured stress")
+    loads = " and ".join(parts) or "the imposed loads"
+    return loads + (f" with fn >= 0 and Coulomb (mu = {mu:g})" if mu > 0 else " with fn >= 0 (frictionless)")
+
+
+def _infeasible(source: str, imposed: str, fit: Fit) -> InfeasibleError:
+    """The one message of a fit whose exact balance has no non-cohesive, Coulomb network (either solver)."""
+    return InfeasibleError(f"{source}: no force network on these contacts balances {imposed} "
+                           f"({fit.backend}: {fit.raw}); try --sigma-balance")
+
+
+def _solve(problem: FitProblem, solver: str, tolerance: float | None, source: str,
+           imposed: str = "the loads") -> tuple[Fit, np.ndarray, str]:
+    """The verified optimum: the solver's point or its polish; OSQP that stalls or misses goes to Clarabel.
+
+    ``imposed`` describes the loads and stress for the message of an empty set (:func:`_infeasible`).
+    """
     fit = solve_osqp(problem, tolerance or 1e-7, OSQP_MAX_ITER) if solver == "osqp" else \
         solve_clarabel(problem, tolerance or 1e-10)
     if fit.status is Status.INFEASIBLE:
-        raise InfeasibleError(f"{source}: no network on these contacts balances the loads (gravity or grain "
-                              f"loads) with fn >= 0 and Coulomb ({fit.backend}: {fit.raw}); try --sigma-balance")
+        raise _infeasible(source, imposed, fit)
     stalled = fit.backend == "osqp" and fit.status in (Status.ITERATION_LIMIT, Status.INACCURATE)
     if fit.status is not Status.OPTIMAL and not stalled:
         raise SolverError(fit.backend, fit.status.value, f"{fit.raw} (force inference on {source})")
@@ -317,6 +340,8 @@ def _solve(problem: FitProblem, solver: str, tolerance: float | None, source: st
         # 5e-9 <fn>): the interior point with the active-set polish is the accurate path
         first = fit
         fit = solve_clarabel(problem, 1e-10)
+        if fit.status is Status.INFEASIBLE:  # OSQP stalled on an empty set: Clarabel proves it empty
+            raise _infeasible(source, imposed, dataclasses.replace(fit, raw=f"{fit.raw}, after osqp {first.raw}"))
         if fit.status is not Status.OPTIMAL:
             raise SolverError(fit.backend, fit.status.value, f"{fit.raw} (force inference on {source}, "
                                                              f"after osqp {first.raw})")

@@ -23,17 +23,20 @@ from pathlib import Path
 
 from fneopt.errors import NetworkError
 from fneopt.io.csv_format import read_csv, write_csv
+from fneopt.io.files import atomic_open, write_atomic
 from fneopt.io.json_format import FORMAT, PathLike, network_from_dict, network_to_dict, read_json, write_json
 from fneopt.network import Network
 
 __all__ = [
     "FORMAT",
+    "atomic_open",
     "load_network",
     "network_from_dict",
     "network_to_dict",
     "read_csv",
     "read_json",
     "save_network",
+    "write_atomic",
     "write_csv",
     "write_json",
 ]

@@ -46,13 +46,12 @@ import json
 import math
 import re
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fneopt.errors import NetworkError
-from fneopt.io.files import read_text
+from fneopt.io.files import read_text, write_atomic_group
 from fneopt.io.json_format import (
     PathLike,
     _DuplicateKeyError,
@@ -433,11 +432,13 @@ def write_csv(net: Network, grains_csv: PathLike, contacts_csv: PathLike, box: b
             cells += map(_num, net.recorded_force[c])
         c_lines.append(",".join(cells))
 
-    for path, lines in ((grains_csv, g_lines), (contacts_csv, c_lines)):
-        try:
-            Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
-        except OSError as exc:
-            raise NetworkError("file", f"cannot write: {exc.strerror or exc}", source=str(path)) from None
+    # both files written beside their targets first: a failed write leaves the old pair whole
+    try:
+        write_atomic_group([(grains_csv, ("\n".join(g_lines) + "\n").encode("utf-8")),
+                            (contacts_csv, ("\n".join(c_lines) + "\n").encode("utf-8"))])
+    except OSError as exc:
+        where = exc.filename if isinstance(exc.filename, str) else f"{grains_csv}, {contacts_csv}"
+        raise NetworkError("file", f"cannot write: {exc.strerror or exc}", source=str(where)) from None
 
 
 def _num(x: Any) -> str:

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from fneopt.errors import NetworkError
-from fneopt.io.files import read_text
+from fneopt.io.files import read_text, write_atomic
 from fneopt.network import Network
 
 #: The value of the ``"format"`` key this module reads and writes.
@@ -222,7 +222,7 @@ def write_json(net: Network, path: PathLike) -> None:
     """
     text = dumps_document(network_to_dict(net))
     try:
-        Path(path).write_text(text, encoding="utf-8")
+        write_atomic(Path(path), text.encode("utf-8"))  # a failed write leaves the old file whole
     except OSError as exc:
         raise NetworkError("file", f"cannot write: {exc.strerror or exc}", source=str(path)) from None
 

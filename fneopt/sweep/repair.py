@@ -153,7 +153,10 @@ def _interior_from(model: ForceModel, x0: np.ndarray, source: str) -> InteriorPo
     in_zero = np.zeros(model.n_vars, dtype=bool)
     in_zero[zero_cols] = True
     touches_free = np.asarray(abs(model.G) @ (~in_zero).astype(float)).ravel() > 0
-    implicit = np.flatnonzero((slack_g <= IMPLICIT_SLACK * typical) & touches_free)
+    # Coulomb rows (the model's G rows) and cones are slack by ~mu fn at most: judged on that scale
+    # (at mu = 1e-8 every Coulomb row of the Chebyshev centre was taken for an implicit equality)
+    friction = min(1.0, float(model.mu)) if model.frictional else 1.0
+    implicit = np.flatnonzero((slack_g <= IMPLICIT_SLACK * typical * friction) & touches_free)
     proj = Projector(model, zero_cols, implicit)
     x = proj(x0)
     slack = _slacks(model, x[None, :])[0]
@@ -162,8 +165,8 @@ def _interior_from(model: ForceModel, x0: np.ndarray, source: str) -> InteriorPo
     if model.has_cones:
         cone_slack = -_cone_phi(model, x[None, :])[0]
         live = ~np.isin(model.soc_normal, zero_cols)
-        if np.any(cone_slack[live] <= IMPLICIT_SLACK * typical):
-            bad = model.network.contact_id[np.flatnonzero(live & (cone_slack <= IMPLICIT_SLACK * typical))]
+        if np.any(cone_slack[live] <= IMPLICIT_SLACK * typical * friction):
+            bad = model.network.contact_id[np.flatnonzero(live & (cone_slack <= IMPLICIT_SLACK * typical * friction))]
             raise ModelError(f"contacts {bad[:5].tolist()} slide along one ray in every network; "
                              "repair does not support such implicit cone equalities")
         min_slack = min(min_slack, float(np.min(cone_slack[live], initial=np.inf)))
