@@ -61,7 +61,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
     net = load(args.network)
     model = model_from_args(args, net)
-    fs = force_space(model)
+    fs = force_space(model, solver=args.solver)
     info = {"status": "ok", "n_solves": None, **fs.as_dict()}
     info["pruning"] = str(model.prune_report)
     info["model"] = model.summary()

@@ -106,8 +106,18 @@ def implicit_zero_contacts(model: ForceModel) -> tuple[int, ...]:
     return zero_force_contacts(model, form, find_implicit_equalities(form))
 
 
-def force_space(model: ForceModel, implicit: bool = True) -> ForceSpace:
+def force_space(model: ForceModel, implicit: bool = True, solver: str = "auto") -> ForceSpace:
     """N_w (by rank and by counting), z, rattlers and implicit zero contacts of ``model``.
+
+    Parameters
+    ----------
+    model
+        The force model.
+    implicit
+        Find the implicit equalities (one optimisation); ``False`` skips them.
+    solver
+        Backend of that optimisation (:func:`fneopt.polytope.pick_backend`; ``auto``: HiGHS for
+        LPs, Clarabel with cones; an LP-only backend refuses cones).
 
     Returns
     -------
@@ -138,7 +148,7 @@ def force_space(model: ForceModel, implicit: bool = True) -> ForceSpace:
     dimension, n_implicit = n_w, 0
     if implicit and model.n_contacts:
         form = linear_form(model)
-        imp = find_implicit_equalities(form)
+        imp = find_implicit_equalities(form, solver)
         zeros = zero_force_contacts(model, form, imp)
         n_implicit = imp.count
         if n_w is not None:

@@ -19,7 +19,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     net = load(args.network)
     cone = check_cone(args.cone, net, args.mu)
-    stress = stress_option(args.stress, net, args.mu)
+    stress = stress_option(args.stress, net, args.mu, wall_load=False)
     result = check_forces(net, mu=args.mu, pressure=args.pressure, stress=stress, cone=cone, distance=args.distance,
                           solver=args.solver)
     out = {"status": "ok", "n_solves": int(result.ensemble_distance is not None), "network": net.source,

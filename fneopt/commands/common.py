@@ -168,13 +168,14 @@ def load(path: str) -> Network:
     return load_network(path)
 
 
-def stress_option(text: str | None, net: Network, mu: float | None = None) -> Any:
+def stress_option(text: str | None, net: Network, mu: float | None = None, wall_load: bool = True) -> Any:
     """--stress: components, ``measured`` (stress of the recorded forces) or ``balanced``.
 
     ``balanced`` imposes the stress of the least-squares balanced correction of the recorded
     forces (fneopt.check.balanced_stress) at friction ``mu`` (tangential forces take part when
     ``mu`` > 0): near-isostatic DEM packings may have a measured stress that no exactly balanced
-    network carries.
+    network carries. ``wall_load``: the command takes ``--wall-load`` (only then does the refusal of
+    ``measured`` on an open box point to it).
     """
     if text is None:
         return None
@@ -188,7 +189,9 @@ def stress_option(text: str | None, net: Network, mu: float | None = None) -> An
         if net.recorded_force is None:
             raise ModelError("--stress measured needs recorded contact forces (contacts.force) in the network file")
         if not net.periodic:
-            hint = "; an open box packing loads its walls: --wall-load measured" if _walled(net) else ""
+            hint = ("; an open box packing loads its walls: --wall-load measured (info, bounds, center, sample, "
+                    "export)" if wall_load else "; an open box packing loads its walls, and this command imposes "
+                    "no wall loads") if _walled(net) else ""
             raise ModelError(f"--stress measured needs a periodic box{hint}")
         sigma = np.einsum("ma,mb->ab", net.recorded_force, net.branch) / net.volume
         return 0.5 * (sigma + sigma.T)

@@ -1,0 +1,322 @@
+"""Answers that stay true at the edges (issue 33): tiny friction, one message for an empty set, failed
+writes that leave the input whole, options refused in one line.
+
+References are exact where they can be: the hull dimension from an independent rank of the balance
+rows (``numpy.linalg.matrix_rank``, no implicit equality at any mu > 0 on these packings), the
+Coulomb condition checked against ``mu fn`` itself, byte-for-byte copies of files a write must not
+touch.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from photoelastic_files import write_multiframe
+from test_wall_load import _chains
+
+import fneopt.io.files as files
+import fneopt.polytope as polytope
+from fneopt.center import CENTER_RTOL, chebyshev_center
+from fneopt.cli import EXIT_INFEASIBLE, EXIT_INPUT, main
+from fneopt.errors import InfeasibleError, SolverError
+from fneopt.io import atomic_open, load_network, save_network
+from fneopt.io.photoelastic import read_photoelastic
+from fneopt.model import build_model
+from fneopt.polytope import find_implicit_equalities, linear_form
+from fneopt.space import force_space
+
+#: relative slack allowed on |ft| <= mu fn at the centre (the centre is a ball of radius ~mu fn inside)
+COULOMB_RTOL = 1e-6
+
+
+# ------------------------------------------------------------------------------------------ tiny friction
+@pytest.fixture(scope="module")
+def jammed60(tmp_path_factory):
+    path = tmp_path_factory.mktemp("j60") / "j60.json"
+    assert main(["scene", "jammed", "--n", "60", "--pressure", "1e-2", "--seed", "1", "--out", str(path)]) == 0
+    return load_network(path)
+
+
+def _rank_dimension(model) -> int:
+    return model.n_vars - int(np.linalg.matrix_rank(model.A_eq.toarray()))
+
+
+def _assert_true_centre(model, c, mu: float) -> None:
+    """The centre is feasible by the network's own figures: fn > 0 and |ft| <= mu fn relative to mu fn."""
+    fn, ft = model.split(c.x)
+    assert np.all(fn > 0)
+    assert np.all(np.abs(ft).ravel() <= mu * fn * (1 + COULOMB_RTOL))
+    assert c.residuals.force_balance < 1e-9 and c.residuals.torque_balance < 1e-9
+    assert c.margin >= -CENTER_RTOL * c.radius_scaled
+
+
+@pytest.mark.parametrize("mu", [1e-7, 1e-4])
+def test_tiny_friction_centre_and_info_agree_on_the_dimension(jammed60, mu):
+    # issue 33: at mu = 1e-7 the centre ended in a VerificationError; at 1e-8 (N = 200) it was 0-dimensional
+    model = build_model(jammed60, mu=mu, pressure=1e-2)
+    expected = _rank_dimension(model)
+    fs = force_space(model)
+    assert fs.n_implicit_equalities == 0 and fs.dimension == fs.n_w == expected
+    c = chebyshev_center(model)
+    assert c.dimension == expected and not c.implicit_equalities
+    assert c.radius_scaled > 0
+    _assert_true_centre(model, c, mu)
+
+
+def test_tiny_friction_radius_is_linear_in_mu(jammed60):
+    # the Coulomb slabs, ~mu fn wide, bound the ball: the radius scales with mu as mu -> 0 (1e-7 vs 1e-4:
+    # 1005x on this packing); a threshold on the forces' scale gave radius 0 or a VerificationError
+    r = {mu: chebyshev_center(build_model(jammed60, mu=mu, pressure=1e-2)).radius_scaled for mu in (1e-7, 1e-5)}
+    assert r[1e-5] / r[1e-7] == pytest.approx(100, rel=0.05)
+
+
+def test_relative_interior_of_a_tiny_friction_model_is_strictly_inside(jammed60):
+    mu = 1e-8
+    model = build_model(jammed60, mu=mu, pressure=1e-2)
+    imp = find_implicit_equalities(linear_form(model))
+    assert imp.count == 0
+    fn, ft = model.split(imp.relative_interior)
+    assert np.all(fn > 0) and np.all(np.abs(ft).ravel() < mu * fn)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mu", [1e-8, 1e-6, 1e-4])
+def test_jammed_200_centre_info_dimension_at_tiny_mu(tmp_path, capsys, mu):
+    # the issue's packing: center said "optimal" for a 0-dimensional hull with fn down to -0.057 at mu = 1e-8
+    path = tmp_path / "j200.json"
+    assert main(["scene", "jammed", "--n", "200", "--pressure", "1e-2", "--seed", "1", "--out", str(path)]) == 0
+    capsys.readouterr()
+    model = build_model(load_network(path), mu=mu, pressure=1e-2)
+    expected = _rank_dimension(model)
+    assert main(["info", str(path), "--mu", str(mu), "--pressure", "1e-2", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["dimension"] == info["n_w"] == expected
+    assert main(["center", str(path), "--mu", str(mu), "--pressure", "1e-2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "optimal" and out["dimension"] == expected and out["radius"] > 0
+    assert out["fn_min"] > 0
+    fn, ft = np.array(out["fn"]), np.array(out["ft"]).ravel()
+    assert np.all(np.abs(ft) <= mu * fn * (1 + COULOMB_RTOL))
+
+
+# ----------------------------------------------------------------------------- one empty set, one message
+@pytest.fixture
+def unbalanced_box(tmp_path):
+    """The walled box of test_wall_load with the recorded forces on the left wall 1.5x: left 7.5, right 5."""
+    pos, rad, pairs, forces = _chains()
+    particles, contacts = write_multiframe(tmp_path / "files", pos, rad, pairs, forces, frames=(1,))
+    net = read_photoelastic(particles, contacts)
+    path = tmp_path / "box.json"
+    save_network(net, path)
+    doc = json.loads(path.read_text())
+    xs = net.position[:, 0]
+    left = net.fixed & (xs < xs[~net.fixed].min())
+    touch = left[net.i] | left[net.j]
+    force = np.array(doc["contacts"]["force"])
+    force[touch] *= 1.5
+    doc["contacts"]["force"] = force.tolist()
+    path.write_text(json.dumps(doc))
+    return path
+
+
+@pytest.mark.parametrize("solver", ["auto", "highs", "clarabel"])
+def test_unbalanced_wall_loads_one_message_exit_3_from_every_command(unbalanced_box, capsys, solver):
+    messages = set()
+    for command in ("info", "center", "bounds"):
+        capsys.readouterr()
+        assert main([command, str(unbalanced_box), "--wall-load", "measured", "--solver", solver]) == EXIT_INFEASIBLE
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1
+        messages.add(err)
+    assert len(messages) == 1, messages
+    (message,) = messages
+    assert "no force network balances wall loads {'left': 7.5, 'bottom': 4.75, 'right': 5.0, 'top': 4.75}" in message
+    assert "force balance grain" in message  # the certificate's grains
+
+
+def test_a_stalled_implicit_equality_search_is_decided_by_a_feasibility_solve(unbalanced_box, monkeypatch):
+    # HiGHS ended the homogenised search with kSolveError on such a frame (exit 4): a plain LP decides
+    model = build_model(load_network(unbalanced_box), wall_loads=_side_loads(unbalanced_box))
+
+    def stalled(*args, **kwargs):
+        raise SolverError("highs", "numerical_error", "raw status 'kSolveError'")
+
+    monkeypatch.setattr(polytope, "solve_with_fallback", stalled)
+    with pytest.raises(InfeasibleError, match=r"no force network balances wall loads .*'left': 7.5"):
+        find_implicit_equalities(linear_form(model))
+
+
+def _side_loads(path: Path):
+    from fneopt.walls import measured_wall_loads
+
+    return measured_wall_loads(load_network(path), per="side")
+
+
+def test_the_fallback_re_solves_after_any_solver_failure(monkeypatch):
+    # a numerical error of the first backend goes to the fallback, as an inaccurate stop does
+    from fneopt.solve import ConicProblem
+
+    problem = ConicProblem.from_arrays(A_eq=np.ones((1, 2)), b_eq=[1.0], lb=np.zeros(2))
+    real = polytope.minimize
+    calls = []
+
+    def first_fails(session, cost, tol):
+        calls.append(type(session).__name__)
+        if len(calls) == 1:
+            raise SolverError("highs", "numerical_error", "raw status 'kSolveError'")
+        return real(session, cost, tol)
+
+    monkeypatch.setattr(polytope, "minimize", first_fails)
+    sol, name = polytope.solve_with_fallback(problem, np.array([1.0, 2.0]))
+    assert name == "clarabel" and len(calls) == 2
+    # the fallback is a Clarabel solve at FALLBACK_TOLERANCE: its point is that close to the vertex (x 2 variables)
+    assert sol.x == pytest.approx([1.0, 0.0], abs=2 * polytope.FALLBACK_TOLERANCE)
+
+
+@pytest.fixture
+def bottomless_box(tmp_path):
+    """The balanced box without its bottom wall contacts: gravity has nothing to rest on."""
+    pos, rad, pairs, forces = _chains()
+    particles, contacts = write_multiframe(tmp_path / "files", pos, rad, pairs, forces, frames=(1,))
+    net = read_photoelastic(particles, contacts)
+    path = tmp_path / "bottomless.json"
+    save_network(net, path)
+    doc = json.loads(path.read_text())
+    bottom = net.fixed & (net.position[:, 1] < net.position[~net.fixed, 1].min())
+    keep = ~(bottom[net.i] | bottom[net.j])
+    doc["contacts"] = {k: [v for v, kk in zip(vals, keep) if kk] for k, vals in doc["contacts"].items()}
+    doc.setdefault("metadata", {}).update(density=1.0, thickness=1.0)
+    path.write_text(json.dumps(doc))
+    return path
+
+
+@pytest.mark.parametrize("argv, imposed", [
+    (["--gravity", "1"], "balances gravity 1 with fn >= 0 (frictionless)"),
+    (["--gravity", "1", "--solver", "clarabel"], "balances gravity 1 with fn >= 0 (frictionless)"),
+    # OSQP stalls here and Clarabel proves the set empty: that was exit 4 "solver clarabel failed"
+    (["--gravity", "1", "--mu", "0.3"], "balances gravity 1 with fn >= 0 and Coulomb (mu = 0.3)"),
+    (["--stress", "measured"], "balances the measured stress with fn >= 0 (frictionless)"),
+])
+def test_infer_on_a_frame_that_cannot_balance_is_exit_3(bottomless_box, capsys, argv, imposed):
+    capsys.readouterr()
+    assert main(["infer", str(bottomless_box), "--sigma-n", "10%", *argv]) == EXIT_INFEASIBLE
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and imposed in err
+    if "--gravity" not in argv:
+        assert "gravity" not in err
+
+
+def test_balanceability_of_a_fully_pruned_frame_names_no_certificate():
+    from fneopt.check import Balanceability
+
+    text = Balanceability(False, 0.0, (), 7).message()
+    assert "certificate" not in text and "7 rattler grains" in text
+
+
+# ------------------------------------------------------------------------------------------ refused options
+def _exit_code(argv) -> int:
+    """``main``'s exit status, argparse's refusals (SystemExit) included."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code)
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--tolerance", "-1"], "--tolerance"),
+    (["--tolerance", "nan"], "--tolerance"),
+    (["--mu", "-0.5"], "--mu"),
+    (["--density", "2"], "--density sets the grains' masses for --gravity"),
+    (["--thickness", "2"], "--thickness sets the grains' masses for --gravity"),
+])
+def test_infer_refuses_bad_or_ignored_options_in_one_line(bottomless_box, capsys, argv, says):
+    capsys.readouterr()
+    assert _exit_code(["infer", str(bottomless_box), "--sigma-n", "10%", *argv]) == EXIT_INPUT
+    err = capsys.readouterr().err
+    assert err.startswith("fneopt: error:") and len(err.strip().splitlines()) == 1 and says in err
+
+
+def test_check_does_not_suggest_an_option_it_rejects(unbalanced_box, capsys):
+    capsys.readouterr()
+    assert main(["check", str(unbalanced_box), "--stress", "measured"]) == EXIT_INPUT
+    err = capsys.readouterr().err
+    assert "needs a periodic box" in err and "--wall-load" not in err
+    assert main(["bounds", str(unbalanced_box), "--stress", "measured"]) == EXIT_INPUT
+    assert "--wall-load measured" in capsys.readouterr().err
+
+
+def test_info_uses_its_solver_option(tmp_path, capsys):
+    # info --solver highs on a 3D frictional packing ran (the solver was never used); center refuses it
+    path = tmp_path / "j3.json"
+    assert main(["scene", "jammed", "--dim", "3", "--n", "40", "--pressure", "1e-2", "--seed", "1", "--out", str(path)]) == 0
+    errors = []
+    for command in ("info", "center"):
+        capsys.readouterr()
+        assert main([command, str(path), "--mu", "0.3", "--pressure", "1e-2", "--solver", "highs"]) == EXIT_INPUT
+        errors.append(capsys.readouterr().err)
+    assert errors[0] == errors[1] and "LPs only" in errors[0]
+
+
+# ------------------------------------------------------------------------------------------ atomic writes
+def _run_with_file_limit(argv, limit_bytes: int) -> subprocess.CompletedProcess:
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return subprocess.run([sys.executable, "-m", "fneopt", *argv], capture_output=True, text=True, preexec_fn=limit,
+                          env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+
+
+def test_a_failed_write_leaves_the_input_whole(bottomless_box, tmp_path):
+    # issue 33: (ulimit -f 32; fneopt infer victim.json ... --out victim.json) left a truncated victim.json
+    (tmp_path / "out").mkdir()
+    victim = tmp_path / "out" / "victim.json"
+    src = json.loads(bottomless_box.read_text())
+    src["metadata"]["note"] = "x" * 4000  # the input is large enough that a 2 KB limit cuts the rewrite short
+    victim.write_text(json.dumps(src))
+    before = victim.read_bytes()
+    assert main(["infer", str(victim), "--sigma-n", "20%", "--out", str(tmp_path / "probe.json")]) == 0
+    done = _run_with_file_limit(["infer", str(victim), "--sigma-n", "20%", "--out", str(victim)], 2048)
+    assert done.returncode == EXIT_INPUT, done.stderr
+    assert "cannot write" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    assert victim.read_bytes() == before
+    assert sorted(p.name for p in victim.parent.iterdir()) == ["victim.json"]  # no temporary left
+
+
+def test_a_failed_csv_pair_write_replaces_neither_file(tmp_path, monkeypatch, jammed60):
+    folder = tmp_path / "pair"
+    save_network(jammed60, folder)
+    old = {p.name: p.read_bytes() for p in folder.iterdir()}
+    calls = []
+
+    def fsync_fails_second(fd):
+        calls.append(fd)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(files.os, "fsync", fsync_fails_second)
+    from fneopt.errors import NetworkError
+
+    with pytest.raises(NetworkError, match="cannot write: No space left on device"):
+        save_network(jammed60.with_load(np.ones_like(jammed60.load)), folder)
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == old
+
+
+def test_atomic_open_keeps_the_old_file_when_the_block_fails(tmp_path):
+    target = tmp_path / "samples.npz"
+    target.write_bytes(b"old")
+    with pytest.raises(RuntimeError):
+        with atomic_open(target) as fh:
+            np.savez(fh, fn=np.arange(3.0))
+            raise RuntimeError("interrupted")
+    assert target.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["samples.npz"]
+    with atomic_open(target) as fh:
+        np.savez(fh, fn=np.arange(3.0))
+    assert np.load(target)["fn"].tolist() == [0.0, 1.0, 2.0]
+    assert [p.name for p in tmp_path.iterdir()] == ["samples.npz"]
