@@ -320,3 +320,71 @@ def test_atomic_open_keeps_the_old_file_when_the_block_fails(tmp_path):
         np.savez(fh, fn=np.arange(3.0))
     assert np.load(target)["fn"].tolist() == [0.0, 1.0, 2.0]
     assert [p.name for p in tmp_path.iterdir()] == ["samples.npz"]
+
+
+# ------------------------------------------------------------------------------------------ option fuzz
+@pytest.fixture(scope="module")
+def fuzz_files(tmp_path_factory):
+    root = tmp_path_factory.mktemp("fuzz")
+    tri = root / "tri.json"
+    assert main(["scene", "triangular", "--L", "4", "--out", str(tri)]) == 0
+    pos, rad, pairs, forces = _chains()
+    particles, contacts = write_multiframe(root / "files", pos, rad, pairs, forces, frames=(1,))
+    box = root / "box.json"
+    save_network(read_photoelastic(particles, contacts), box)
+    return {"tri": str(tri), "box": str(box), "out": str(root)}
+
+
+FUZZ_MODEL_OPTIONS = [
+    [], ["--mu", "0.3"], ["--mu", "1e-8"], ["--mu", "-1"], ["--mu", "nan"], ["--pressure", "1"], ["--pressure", "-1"],
+    ["--stress", "1,1,0"], ["--stress", "1,x"], ["--stress", "measured"], ["--stress", "inf,1,0"],
+    ["--solver", "highs"], ["--solver", "clarabel"], ["--solver", "nope"], ["--cone", "exact"],
+    ["--wall-load", "measured"], ["--wall-load", "contacts", "--mu", "0.3"],
+]
+
+
+@pytest.mark.parametrize("command", ["info", "center", "check"])
+@pytest.mark.parametrize("network", ["tri", "box"])
+@pytest.mark.parametrize("options", FUZZ_MODEL_OPTIONS, ids=lambda o: " ".join(o) or "none")
+def test_option_fuzz_exits_0_2_or_3_with_one_line(fuzz_files, capsys, command, network, options):
+    if command == "check" and "--wall-load" in options:
+        options = [o for o in options if o not in ("--wall-load", "measured", "contacts")]
+    capsys.readouterr()
+    code = _exit_code([command, fuzz_files[network], *options])
+    captured = capsys.readouterr()
+    assert code in (0, EXIT_INPUT, EXIT_INFEASIBLE), captured.err
+    assert "Traceback" not in captured.err
+    if code:
+        assert captured.err.startswith("fneopt: error:") and len(captured.err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("options", [
+    ["--mu", "0.3"], ["--mu", "1e-8"], ["--formulation", "split", "--mu", "0.3", "--solver", "cvxpy"],
+    ["--error", "0"], ["--error", "-1"], ["--tolerance", "nan"], ["--max-iter", "-1"], ["--contacts", "999"],
+    ["--sample", "3"], ["--seed", "1"], ["--exact", "--fast", "osqp"], ["--wall-load", "measured"],
+], ids=lambda o: " ".join(o))
+def test_bounds_option_fuzz_exits_0_2_or_3_with_one_line(fuzz_files, capsys, options):
+    capsys.readouterr()
+    code = _exit_code(["bounds", fuzz_files["tri"], *options])
+    captured = capsys.readouterr()
+    assert code in (0, EXIT_INPUT, EXIT_INFEASIBLE), captured.err
+    assert "Traceback" not in captured.err
+    if code:
+        assert captured.err.startswith("fneopt: error:") and len(captured.err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("options", [
+    ["--sigma-n", "10%"], ["--sigma-n", "-1"], ["--sigma-n", "0%"], ["--sigma-n", "abc"], ["--sigma-n", "inf"],
+    ["--sigma-n", "10%", "--sigma-balance", "x"], ["--sigma-n", "10%", "--sigma-balance", "5%"],
+    ["--sigma-n", "10%", "--candidates", "-1"], ["--sigma-n", "10%", "--gravity", "0"],
+    ["--sigma-n", "10%", "--gravity", "1"], ["--sigma-n", "10%", "--stress", "measured"],
+    ["--sigma-n", "10%", "--mu", "0.3", "--solver", "clarabel"], ["--sigma-n", "10%", "--tolerance", "0"],
+], ids=lambda o: " ".join(o))
+def test_infer_option_fuzz_exits_0_2_or_3_with_one_line(fuzz_files, capsys, options):
+    capsys.readouterr()
+    code = _exit_code(["infer", fuzz_files["box"], *options])
+    captured = capsys.readouterr()
+    assert code in (0, EXIT_INPUT, EXIT_INFEASIBLE), captured.err
+    assert "Traceback" not in captured.err
+    if code:
+        assert captured.err.startswith("fneopt: error:") and len(captured.err.strip().splitlines()) == 1
