@@ -9,6 +9,7 @@ touch.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import resource
@@ -388,3 +389,32 @@ def test_infer_option_fuzz_exits_0_2_or_3_with_one_line(fuzz_files, capsys, opti
     assert "Traceback" not in captured.err
     if code:
         assert captured.err.startswith("fneopt: error:") and len(captured.err.strip().splitlines()) == 1
+
+
+# ------------------------------------------------------------------------------------------ 0-dimensional hull
+def _grain_on_two_supports(weight: float = 2.0):
+    """A free disk resting on two fixed disks at 30 degrees below horizontal: fn = weight on each, exactly."""
+    from fneopt.network import Network
+
+    c, s = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    pos = np.array([[0.0, 0.0], [2 * c, -2 * s], [-2 * c, -2 * s]])
+    load = np.array([[0.0, -weight], [0.0, 0.0], [0.0, 0.0]])
+    return Network.from_arrays(pos, np.ones(3), [1, 2], [0, 0], load=load, fixed=[False, True, True])
+
+
+def test_a_0_dimensional_hull_returns_its_verified_point():
+    model = build_model(_grain_on_two_supports(2.0))
+    c = chebyshev_center(model)
+    assert c.dimension == 0 and c.radius == 0.0
+    np.testing.assert_allclose(c.fn, [2.0, 2.0], rtol=1e-12)
+
+
+def test_a_0_dimensional_hull_whose_point_fails_is_not_reported(monkeypatch):
+    # the centre of a 0-dimensional hull was returned unchecked ("optimal" with fn = -0.057 at mu = 1e-8)
+    from fneopt.errors import VerificationError
+
+    model = build_model(_grain_on_two_supports(2.0))
+    poly = polytope.reduce(model)
+    bad = dataclasses.replace(poly, x0=poly.x0 - 3.0)  # fn = 2 - 3 force_scale < 0
+    with pytest.raises(VerificationError, match="0-dimensional hull violates"):
+        chebyshev_center(model, reduced=bad)
