@@ -418,3 +418,19 @@ def test_a_0_dimensional_hull_whose_point_fails_is_not_reported(monkeypatch):
     bad = dataclasses.replace(poly, x0=poly.x0 - 3.0)  # fn = 2 - 3 force_scale < 0
     with pytest.raises(VerificationError, match="0-dimensional hull violates"):
         chebyshev_center(model, reduced=bad)
+
+
+@pytest.mark.parametrize("command", [["bounds"], ["yield"]])
+def test_a_failed_table_write_keeps_the_old_table(fuzz_files, tmp_path, capsys, monkeypatch, command):
+    out = tmp_path / "table.csv"
+    out.write_text("old table\n")
+
+    def disk_full(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(files.os, "fsync", disk_full)
+    capsys.readouterr()
+    assert main([*command, fuzz_files["tri"], "--out", str(out)]) == EXIT_INPUT
+    err = capsys.readouterr().err
+    assert f"{out}: No space left on device" in err and len(err.strip().splitlines()) == 1
+    assert out.read_text() == "old table\n" and [p.name for p in tmp_path.iterdir()] == ["table.csv"]

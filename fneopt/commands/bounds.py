@@ -24,6 +24,7 @@ from fneopt.commands.common import (
     seconds_limit,
 )
 from fneopt.errors import ModelError
+from fneopt.io.files import atomic_open
 from fneopt.solve.base import FORMULATIONS
 
 #: the certified error of ``--fast`` unless ``--error`` is given (units of <f>)
@@ -58,7 +59,8 @@ def cmd_bounds(args: argparse.Namespace) -> int:
                     workers=args.workers, scheduler=args.scheduler, dask=args.dask, checkpoint=args.checkpoint,
                     progress=args.progress if args.progress is not None else sys.stderr.isatty())
     if args.out:
-        result.table.reset_index()[["contact", "component", *COLUMNS]].to_csv(args.out, index=False,
+        with atomic_open(args.out, "w") as fh:  # a failed write leaves an older table whole
+            result.table.reset_index()[["contact", "component", *COLUMNS]].to_csv(fh, index=False,
                                                                               float_format="%.12g")
     if args.json:
         message = "" if result.status in ("exact", "certified") else (

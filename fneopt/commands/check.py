@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 
 from fneopt.commands.common import add_model_options, check_cone, load, print_json, stress_option
+from fneopt.io.files import atomic_open
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -65,7 +66,8 @@ def _per_grain(net, args: argparse.Namespace) -> dict:
 
     table = grain_imbalance(net)
     if args.per_grain:
-        table.to_csv(args.per_grain, float_format="%.9g")
+        with atomic_open(args.per_grain, "w") as fh:
+            table.to_csv(fh, float_format="%.9g")
     if args.plot:
         plot_imbalance(net, table, args.plot, title=f"{net.source}: imbalance of the recorded forces")
     return imbalance_summary(net, table, args.mu)

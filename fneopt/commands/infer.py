@@ -15,6 +15,7 @@ import argparse
 
 from fneopt.commands.common import load, nonnegative_float, positive_float, print_json
 from fneopt.errors import ModelError
+from fneopt.io.files import atomic_open
 
 
 def parse_sigma(text: str, mean_fn: float, option: str) -> float:
@@ -53,7 +54,8 @@ def cmd_infer(args: argparse.Namespace) -> int:
     if args.out:
         save_network(result.network(net), args.out)
     if args.changes:
-        result.table.to_csv(args.changes, float_format="%.12g")
+        with atomic_open(args.changes, "w") as fh:
+            result.table.to_csv(fh, float_format="%.12g")
     if args.json:
         print_json({"network": net.source, **result.as_dict(), "out": args.out, "changes": args.changes})
         return 0

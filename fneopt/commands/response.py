@@ -18,6 +18,7 @@ from fneopt.commands.common import (
     print_json,
     solver_name,
 )
+from fneopt.io.files import atomic_open
 
 
 def cmd_response(args: argparse.Namespace) -> int:
@@ -27,7 +28,8 @@ def cmd_response(args: argparse.Namespace) -> int:
                        n_samples=args.n, seed=args.seed, chains=args.chains, thin=args.thin,
                        reference=args.reference, envelope=args.envelope, solver=args.solver)
     if args.out:
-        r.table.to_csv(args.out, index=False)
+        with atomic_open(args.out, "w") as fh:
+            r.table.to_csv(fh, index=False)
     out = {"status": "ok", "n_solves": None, "residuals": None,
            "lattice": r.lattice, "mu": r.mu, "F": r.F, "force": r.force, "pressure": r.pressure,
            "dimension": r.loaded.dimension, "exact": r.loaded.exact, "samples": r.loaded.samples,

@@ -9,6 +9,7 @@ import numpy as np
 
 from fneopt.commands.common import add_model_options, check_cone, finite_float, load, positive_int, print_json
 from fneopt.errors import ModelError
+from fneopt.io.files import atomic_open
 
 
 def register(subparsers: Any) -> None:
@@ -75,7 +76,8 @@ def cmd_yield(args: argparse.Namespace) -> int:
     angle = 45.0 if args.angle is None else args.angle
     result = max_shear(model, angle_deg=angle, frame=frame, solver=args.solver)
     if args.out and result.status == "optimal":
-        result.forces().to_csv(args.out, index=False, float_format="%.12g")
+        with atomic_open(args.out, "w") as fh:
+            result.forces().to_csv(fh, index=False, float_format="%.12g")
     summary = {**result.as_dict(), **context}
     if args.json:
         print_json(summary)

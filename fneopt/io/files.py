@@ -87,6 +87,10 @@ def atomic_open(path: Path | str, mode: str = "wb") -> Iterator[IO[Any]]:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        if exc.filename in (None, str(tmp)):  # name the file the user asked for, not the temporary one
+            exc.filename = str(path)
+        raise
     finally:
         if tmp.exists():
             tmp.unlink()
