@@ -53,7 +53,10 @@ def test_loose_errors_contain_highs(packing, backend, error):
     fast = bounds(model, error=error, backend=backend)
     err = check_against(fast, exact, model)
     assert fast.status == "certified" and fast.worst_width <= error * fast.mean_force * (1 + 1e-9)
-    assert err <= error * fast.mean_force
+    # the truth lies in the fast interval (width <= error <f>) and within the exact row's own certified
+    # width of its vertex value: that is the most the two can differ. Widths reach 0.997 of the error here
+    # depending on the order the threads take the chains, so `err <= error <f>` alone failed once (issue 33)
+    assert err <= error * fast.mean_force + float(exact.table["width"].max()) + VERTEX_TOL * model.force_scale
     assert fast.residuals.max <= 1e-9
     first = fast.paths[0]
     assert first == ("admm" if backend == "osqp" else "ipm") and fast.n_solves[first] > 0
