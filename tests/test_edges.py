@@ -434,3 +434,22 @@ def test_a_failed_table_write_keeps_the_old_table(fuzz_files, tmp_path, capsys, 
     err = capsys.readouterr().err
     assert f"{out}: No space left on device" in err and len(err.strip().splitlines()) == 1
     assert out.read_text() == "old table\n" and [p.name for p in tmp_path.iterdir()] == ["table.csv"]
+
+
+@pytest.mark.parametrize("argv", [
+    ["yield", "{tri}"], ["yield", "{tri}", "--mu", "0.3"], ["yield", "{tri}", "--angle", "nan"],
+    ["yield", "{tri}", "--scan", "0"], ["yield", "{tri}", "--scan", "3", "--angle", "10"], ["yield", "{box}"],
+    ["scene", "triangular", "--L", "0", "--out", "{out}/s.json"], ["scene", "jammed", "--n", "-3", "--out", "{out}/s.json"],
+    ["scene", "jammed", "--n", "20", "--pressure", "-1", "--out", "{out}/s.json"],
+    ["scene", "triangular", "--L", "3", "--out", "{out}/no/such/folder/s.json"],
+    ["export", "{tri}", "--format", "npz", "--out", "{out}/p.npz"], ["export", "{tri}", "--format", "nope", "--out", "x"],
+    ["info", "{out}/missing.json"], ["center", "{out}"],
+], ids=lambda a: " ".join(a))
+def test_other_commands_fuzz_exits_0_2_or_3_with_one_line(fuzz_files, capsys, argv):
+    capsys.readouterr()
+    code = _exit_code([a.format(**fuzz_files) for a in argv])
+    captured = capsys.readouterr()
+    assert code in (0, EXIT_INPUT, EXIT_INFEASIBLE), captured.err
+    assert "Traceback" not in captured.err
+    if code:
+        assert captured.err.startswith("fneopt: error:") and len(captured.err.strip().splitlines()) == 1
