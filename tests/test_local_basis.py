@@ -203,15 +203,24 @@ def test_local_method_refuses_dense_only_options():
         sample(simplex, 10, seed=1, method="sparse")
 
 
-def test_auto_method_rule():
-    from fneopt.sampling.sampler import LOCAL_FROM_VARIABLES, choose_method
+def test_auto_method_rule(monkeypatch):
+    from fneopt.sampling import sampler
+    from fneopt.sampling.sampler import LOCAL_FROM_VARIABLES, choose_method, predicted_gram_bytes
 
     big2d = build_model(jammed(300, 2, pressure=1e-2, seed=3), mu=0.5)
     small = build_model(jammed(100, 2, pressure=1e-2, seed=3))
     cones = build_model(jammed(200, 3, pressure=1e-2, seed=2), mu=0.5)
     assert big2d.n_vars >= LOCAL_FROM_VARIABLES > small.n_vars and cones.n_vars >= LOCAL_FROM_VARIABLES
-    assert choose_method(big2d, "auto", "auto", "coordinate") == "local"
+    # the billiard walk (rounding while sampling) whenever its Gram matrix fits, cones included
+    for target in (big2d, small, cones):
+        assert choose_method(target, "auto", "auto", "coordinate") == "billiard"
     assert choose_method(big2d, "auto", "dikin", "coordinate") == "dense"     # a rounding asked for
+    assert choose_method(big2d, "auto", "auto", "random") == "dense"
+    assert choose_method(cones, "local", "auto", "coordinate") == "local"
+    with pytest.raises(ModelError, match="billiard"):
+        choose_method(big2d, "billiard", "dikin", "coordinate")
+    # beyond the Gram limit: the local basis from LOCAL_FROM_VARIABLES variables on (no cones), else dense
+    monkeypatch.setattr(sampler, "GRAM_LIMIT_BYTES", 0.5 * predicted_gram_bytes(small))
+    assert choose_method(big2d, "auto", "auto", "coordinate") == "local"
     assert choose_method(small, "auto", "auto", "coordinate") == "dense"
     assert choose_method(cones, "auto", "auto", "coordinate") == "dense"
-    assert choose_method(cones, "local", "auto", "coordinate") == "local"

@@ -108,7 +108,7 @@ def test_every_sample_satisfies_the_constraints():
 
 def test_chains_start_at_the_chebyshev_centre():
     model = build_model(triangular(4))
-    res = quiet_sample(model, 4, seed=1, chains=2, thin=1, burn_in=0, rounding="none")
+    res = quiet_sample(model, 4, seed=1, chains=2, thin=1, burn_in=0, rounding="none", method="dense")
     w = res.poly.to_reduced(res.x[res.chain == 0][0])
     moved = np.flatnonzero(np.abs(w - res.center.w) > 1e-12)
     assert moved.tolist() == [0]  # one coordinate step away from the centre

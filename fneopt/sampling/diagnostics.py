@@ -10,6 +10,10 @@ parameter at once (vectorised; parameters are processed in blocks to bound memor
   positive, or the last pair) with ``tau >= 1/log10(S)``
   and ``ESS = S / tau`` (S = chains x draws).
 - :func:`ess_bulk`: the same on rank-normalised draws (``z = Phi^-1((rank - 3/8) / (S + 1/4))``).
+- :func:`ess_folded`: the same on rank-normalised ``|x - median|``: the ESS of the spread and the
+  tails. An antithetic walk (overrelaxation) can push the bulk ESS above the number of draws while
+  the variances stay wrong; the folded ESS sees that, so a run counts as mixed only when both reach
+  the target (:attr:`Diagnostics.min_ess` is the smaller of the two).
 - :func:`rhat`: rank-normalised split R-hat, the larger of the bulk value (rank-normalised
   draws) and the tail value (rank-normalised ``|x - median|``), each
   ``sqrt(((n - 1)/n W + B/n) / W)`` over the split chains.
@@ -188,14 +192,26 @@ def rhat(draws: np.ndarray) -> np.ndarray:
     return ess_bulk_and_rhat(draws)[1]
 
 
+def ess_folded(draws: np.ndarray) -> np.ndarray:
+    """Folded ESS: rank-normalised ``|x - median|`` of the split chains, shape (params,)."""
+    return ess_bulk_folded_and_rhat(draws)[1]
+
+
 def ess_bulk_and_rhat(draws: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`ess_bulk` and :func:`rhat` together, rank-normalising the split chains once for both."""
+    bulk, _, r = ess_bulk_folded_and_rhat(draws)
+    return bulk, r
+
+
+def ess_bulk_folded_and_rhat(draws: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`ess_bulk`, :func:`ess_folded` and :func:`rhat`, rank-normalising the split chains once for all."""
     a = split_chains(draws)
     p = a.shape[2]
     ess = np.full(p, np.nan)
+    folded = np.full(p, np.nan)
     r = np.full(p, np.nan)
     if a.shape[1] < 2:       # halves of fewer than 2 draws: neither figure is defined
-        return ess, r
+        return ess, folded, r
     const = _constant(a)
     for start in range(0, p, _BLOCK):
         idx = np.arange(p)[start:start + _BLOCK][~const[start:start + _BLOCK]]
@@ -203,9 +219,9 @@ def ess_bulk_and_rhat(draws: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             continue
         z, zf = _rank_normalise_pair(a[:, :, idx])
         ess[idx] = _ess_block(z)
-        if a.shape[1] >= 2:
-            r[idx] = np.maximum(_rhat_block(z), _rhat_block(zf))
-    return ess, r
+        folded[idx] = _ess_block(zf)
+        r[idx] = np.maximum(_rhat_block(z), _rhat_block(zf))
+    return ess, folded, r
 
 
 @dataclass(frozen=True)
@@ -217,7 +233,8 @@ class Diagnostics:
     ess, rhat
         Bulk ESS and rank-normalised split R-hat per parameter (NaN for constant parameters).
     min_ess, max_rhat
-        Worst over non-constant parameters (NaN when none varies).
+        Worst over non-constant parameters (NaN when none varies); ``min_ess`` is the smallest of
+        the bulk and the folded ESS of any parameter (the figure the targets are checked against).
     chains, draws
         Chains and draws per chain the figures come from.
     mixed
@@ -235,6 +252,9 @@ class Diagnostics:
     mixed: bool
     rhat_limit: float
     ess_limit: float
+    ess_folded: np.ndarray | None = None
+    min_ess_bulk: float = float("nan")
+    min_ess_folded: float = float("nan")
 
     @property
     def enough_draws(self) -> bool:
@@ -255,7 +275,8 @@ class Diagnostics:
 
     def as_dict(self) -> dict[str, float | int | bool]:
         """The worst values, the chain sizes and the thresholds (NaN where a figure is unavailable)."""
-        return {"min_ess": self.min_ess, "max_rhat": self.max_rhat, "chains": self.chains, "draws": self.draws,
+        return {"min_ess": self.min_ess, "min_ess_bulk": self.min_ess_bulk, "min_ess_folded": self.min_ess_folded,
+                "max_rhat": self.max_rhat, "chains": self.chains, "draws": self.draws,
                 "min_draws": MIN_DRAWS, "mixed": self.mixed, "rhat_limit": self.rhat_limit,
                 "ess_limit": self.ess_limit}
 
@@ -285,13 +306,15 @@ def too_few_draws_message(chains: int, draws: int, option: str = "n_samples") ->
 
 
 def summarise(ess: np.ndarray, r: np.ndarray, chains: int, draws: int, rhat_limit: float = RHAT_LIMIT,
-              ess_limit: float | None = None) -> Diagnostics:
+              ess_limit: float | None = None, folded: np.ndarray | None = None) -> Diagnostics:
     """The :class:`Diagnostics` of per-parameter ``ess`` and ``r`` (NaN where undefined).
 
     Parameters
     ----------
     ess, r
         Bulk ESS and R-hat per parameter.
+    folded
+        Folded ESS per parameter; when given, ``min_ess`` is the smaller of the bulk and folded minima.
     chains, draws
         Chains and (common) draws per chain they come from.
     rhat_limit, ess_limit
@@ -307,10 +330,16 @@ def summarise(ess: np.ndarray, r: np.ndarray, chains: int, draws: int, rhat_limi
     live = np.isfinite(ess) & np.isfinite(r)
     if draws < MIN_DRAWS:
         live[:] = False
-    min_ess = float(np.min(ess[live])) if live.any() else float("nan")
+    min_bulk = float(np.min(ess[live])) if live.any() else float("nan")
+    min_folded = float("nan")
+    if folded is not None:
+        ok = live & np.isfinite(folded)
+        min_folded = float(np.min(folded[ok])) if ok.any() else float("nan")
+    min_ess = float(np.nanmin([min_bulk, min_folded])) if live.any() else float("nan")
     max_rhat = float(np.max(r[live])) if live.any() else float("nan")
     mixed = bool(live.any() and max_rhat <= rhat_limit and min_ess >= limit)
-    return Diagnostics(ess, r, min_ess, max_rhat, int(chains), int(draws), mixed, float(rhat_limit), limit)
+    return Diagnostics(ess, r, min_ess, max_rhat, int(chains), int(draws), mixed, float(rhat_limit), limit,
+                       folded, min_bulk, min_folded)
 
 
 def diagnose(draws: np.ndarray, rhat_limit: float = RHAT_LIMIT, ess_limit: float | None = None) -> Diagnostics:
@@ -332,8 +361,8 @@ def diagnose(draws: np.ndarray, rhat_limit: float = RHAT_LIMIT, ess_limit: float
         Per-parameter figures and their worst values.
     """
     a = _as3d(draws)
-    ess, r = ess_bulk_and_rhat(a)
-    return summarise(ess, r, int(a.shape[0]), int(a.shape[1]), rhat_limit, ess_limit)
+    ess, folded, r = ess_bulk_folded_and_rhat(a)
+    return summarise(ess, r, int(a.shape[0]), int(a.shape[1]), rhat_limit, ess_limit, folded)
 
 
 def check_mixing(diag: Diagnostics, stacklevel: int = 2, option: str = "n_samples") -> None:
@@ -354,7 +383,8 @@ def check_mixing(diag: Diagnostics, stacklevel: int = 2, option: str = "n_sample
     if diag.mixed or not np.isfinite(diag.max_rhat):
         return
     warnings.warn(
-        f"chains have not mixed: max R-hat {diag.max_rhat:.4f} (limit {diag.rhat_limit}), min bulk ESS "
-        f"{diag.min_ess:.1f} (limit {diag.ess_limit:g}) over {diag.chains} chains of {diag.draws} draws; "
-        "draw more samples, thin more, or use rounding",
+        f"chains have not mixed: max R-hat {diag.max_rhat:.4f} (limit {diag.rhat_limit}), min ESS "
+        f"{diag.min_ess:.1f} (bulk {diag.min_ess_bulk:.1f}, folded {diag.min_ess_folded:.1f}; limit "
+        f"{diag.ess_limit:g}) over {diag.chains} chains of {diag.draws} draws; draw more samples "
+        "(--ess with a --time-limit) or give the run more time",
         MixingWarning, stacklevel=stacklevel + 1)

@@ -403,3 +403,191 @@ def rank_scores(x, orders, scores):  # pragma: no cover - compiled
                 b += 1
         _assign_scores(fvals, fidx, scores, folded[r])
     return direct, folded
+
+
+#: billiard kernel: a trajectory ended early by too many reflections (it stays where it started)
+REJECTED = 2
+
+
+@njit(cache=True, nogil=True)
+def _billiard_reset(z, v, Gz, hz, Cz, y0, s, gv, y, cv):  # pragma: no cover - compiled
+    """``s = hz - Gz z``, ``gv = Gz v``, ``y = y0 + Cz z``, ``cv = Cz v`` in one pass over each matrix."""
+    m, k = Gz.shape
+    for i in range(m):
+        acc_s = hz[i]
+        acc_v = 0.0
+        for d in range(k):
+            g = Gz[i, d]
+            acc_s -= g * z[d]
+            acc_v += g * v[d]
+        s[i] = acc_s if acc_s > 0.0 else 0.0
+        gv[i] = acc_v
+    for r in range(Cz.shape[0]):
+        acc_y = y0[r]
+        acc_v = 0.0
+        for d in range(k):
+            c = Cz[r, d]
+            acc_y += c * z[d]
+            acc_v += c * v[d]
+        y[r] = acc_y
+        cv[r] = acc_v
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _first_linear_hit(s, gv):  # pragma: no cover - compiled
+    """``(q, row)``: the largest ``q_i = gv_i / s_i`` and its row; the first facet the line meets is at
+    ``t = 1 / q`` (rows moving away or parallel give ``q <= 0``)."""
+    qmax = 0.0
+    row = -1
+    for i in range(s.shape[0]):
+        q = gv[i] / s[i]
+        if q > qmax:
+            qmax = q
+            row = i
+    return qmax, row
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def billiard_chain(z, Gz, hz, GG, Cz, y0, GC, CC, mu, lengths, dirs, max_reflections, record_every, out,
+                   rec, counts):  # pragma: no cover - compiled
+    """Billiard trajectories of one chain from ``z``, in place; returns ``(status, rec)``.
+
+    Each trajectory draws a direction ``v`` (a row of ``dirs``, normalised), runs straight for
+    ``lengths[b]`` and reflects specularly at every facet it meets (linear rows, unit norm:
+    ``v -= 2 (g . v) g``; cones ``|y_t| <= mu y_n`` about their surface normal). The row products
+    ``gv = Gz v`` and ``cv = Cz v`` are updated at a reflection from the Gram blocks ``GG``,
+    ``GC``, ``CC`` (O(rows) instead of O(rows x dim)), in the same pass as the slacks and the next
+    hitting time; slacks and products are recomputed from ``z`` at the start of every trajectory,
+    so rounding errors last one trajectory. A trajectory with more than ``max_reflections``
+    reflections is rejected: the chain stays where it was (the move and its reverse are rejected
+    alike, so the uniform measure stays invariant).
+
+    ``counts`` accumulates ``[trajectories, reflections, rejected]``.
+    """
+    m, k = Gz.shape
+    r3 = Cz.shape[0]
+    K = r3 // 3
+    mu2 = mu * mu
+    s = np.empty(m)
+    gv = np.empty(m)
+    y = np.empty(r3)
+    cv = np.empty(r3)
+    v = np.empty(k)
+    z0 = np.empty(k)
+    mvec = np.empty(3)
+    since_record = 0
+    for b in range(lengths.shape[0]):
+        norm = 0.0
+        for d in range(k):
+            v[d] = dirs[b, d]
+            norm += v[d] * v[d]
+        norm = math.sqrt(norm)
+        for d in range(k):
+            v[d] /= norm
+            z0[d] = z[d]
+        _billiard_reset(z, v, Gz, hz, Cz, y0, s, gv, y, cv)
+        qmax, row = _first_linear_hit(s, gv)
+        left = lengths[b]
+        bounces = 0
+        counts[0] += 1
+        while True:
+            t_hit = left
+            kind = 0
+            hit = -1
+            if row >= 0 and qmax * left > 1.0:
+                t_hit = 1.0 / qmax
+                kind = 1
+                hit = row
+            for kk in range(K):
+                lo, hi = _one_cone(y[3 * kk], y[3 * kk + 1], y[3 * kk + 2], cv[3 * kk], cv[3 * kk + 1],
+                                   cv[3 * kk + 2], mu2, -math.inf, math.inf)
+                if hi < t_hit:
+                    t_hit = hi if hi > 0.0 else 0.0
+                    kind = 2
+                    hit = kk
+            for d in range(k):
+                z[d] += t_hit * v[d]
+            for r in range(r3):
+                y[r] += t_hit * cv[r]
+            left -= t_hit
+            if kind == 0:
+                break
+            bounces += 1
+            if bounces > max_reflections:
+                for d in range(k):
+                    z[d] = z0[d]
+                counts[2] += 1
+                break
+            if kind == 1:
+                c2 = 2.0 * gv[hit]
+                for d in range(k):
+                    v[d] -= c2 * Gz[hit, d]
+                for r in range(r3):
+                    cv[r] -= c2 * GC[hit, r]
+                # one pass: move the slacks, reflect the row products, find the next linear hit
+                qmax = 0.0
+                row = -1
+                for i in range(m):
+                    si = s[i] - t_hit * gv[i]
+                    si = si if si > 0.0 else 0.0      # rounding: a slack never turns a row around
+                    gi = gv[i] - c2 * GG[hit, i]
+                    s[i] = si
+                    gv[i] = gi
+                    q = gi / si
+                    if q > qmax:
+                        qmax = q
+                        row = i
+                s[hit] = 0.0
+                if row == hit:                 # moving away from the facet just left: look again
+                    qmax, row = _first_linear_hit(s, gv)
+            else:
+                base = 3 * hit
+                # outward normal of mu^2 y_n^2 - |y_t|^2 >= 0 in y: (-mu^2 y_n, y_t1, y_t2)
+                mvec[0] = -mu2 * y[base]
+                mvec[1] = y[base + 1]
+                mvec[2] = y[base + 2]
+                nv = mvec[0] * cv[base] + mvec[1] * cv[base + 1] + mvec[2] * cv[base + 2]
+                nn = 0.0
+                for a in range(3):
+                    for bb in range(3):
+                        nn += mvec[a] * CC[base + a, base + bb] * mvec[bb]
+                if not nn > 0.0:          # at the apex: no normal to reflect about
+                    for d in range(k):
+                        z[d] = z0[d]
+                    counts[2] += 1
+                    break
+                coef = 2.0 * nv / nn
+                for d in range(k):
+                    acc = 0.0
+                    for a in range(3):
+                        acc += Cz[base + a, d] * mvec[a]
+                    v[d] -= coef * acc
+                for r in range(r3):
+                    acc = 0.0
+                    for a in range(3):
+                        acc += CC[r, base + a] * mvec[a]
+                    cv[r] -= coef * acc
+                qmax = 0.0
+                row = -1
+                for i in range(m):
+                    acc = 0.0
+                    for a in range(3):
+                        acc += GC[i, base + a] * mvec[a]
+                    si = s[i] - t_hit * gv[i]
+                    si = si if si > 0.0 else 0.0
+                    gi = gv[i] - coef * acc
+                    s[i] = si
+                    gv[i] = gi
+                    q = gi / si
+                    if q > qmax:
+                        qmax = q
+                        row = i
+        counts[1] += bounces
+        since_record += 1
+        if since_record == record_every:
+            since_record = 0
+            if rec < out.shape[0]:
+                for d in range(k):
+                    out[rec, d] = z[d]
+                rec += 1
+    return OK, rec

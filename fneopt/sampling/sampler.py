@@ -32,17 +32,29 @@ from fneopt.center import ChebyshevCenter, chebyshev_center, forces_in_input_ord
 from fneopt.errors import ModelError
 from fneopt.model import ForceModel
 from fneopt.polytope import ReducedPolytope, Target, reduce
-from fneopt.sampling.diagnostics import MIN_DRAWS, RHAT_LIMIT, Diagnostics, check_mixing, ess_bulk_and_rhat, summarise
+from fneopt.sampling.billiard import GRAM_LIMIT_BYTES, BilliardWalk
+from fneopt.sampling.diagnostics import (
+    MIN_DRAWS,
+    RHAT_LIMIT,
+    Diagnostics,
+    check_mixing,
+    ess_bulk_folded_and_rhat,
+    summarise,
+)
 from fneopt.sampling.hit_and_run import DIRECTIONS, ENGINES, HitAndRun
 from fneopt.sampling.local_basis import LocalPolytope, reduce_local
+from fneopt.sampling.phases import Adapted, round_while_sampling
 from fneopt.sampling.rounding import Rounding, covariance_rounding, dikin_rounding
 from fneopt.sampling.sparse_walk import SparseHitAndRun
 from fneopt.solve import SolverOptions
 
 ROUNDINGS = ("auto", "dikin", "covariance", "none")
+#: ``billiard``: billiard walk with rounding while sampling (:mod:`~fneopt.sampling.phases`);
 #: ``local``: coordinate hit-and-run along a sparse basis of local states (:mod:`~fneopt.sampling.local_basis`);
-#: ``dense``: along an orthonormal hull basis, with the rounding option; ``auto``: see :func:`choose_method`
-METHODS = ("auto", "local", "dense")
+#: ``dense``: hit-and-run along an orthonormal hull basis, with the rounding option; ``auto``: see :func:`choose_method`
+METHODS = ("auto", "billiard", "local", "dense")
+#: with ``method="billiard"`` and ``ess``: at most this fraction of ``time_limit`` goes to the adapting phases
+ADAPT_TIME_FRACTION = 0.4
 #: ``method="auto"`` picks the local basis from this many force variables on
 LOCAL_FROM_VARIABLES = 1000
 #: local method: sweeps per cycle of overrelaxation (all but the last of every cycle reflect the point about
@@ -110,6 +122,10 @@ class SampleResult:
         How the rounding was chosen: the option, and for ``auto`` the predicted costs.
     overrelax
         Sweeps per overrelaxation cycle of the local walk (0: none).
+    method
+        The walk: ``billiard``, ``local`` or ``dense`` (hit-and-run).
+    walk
+        Billiard runs: trajectories, reflections and rejected trajectories over every chain.
     """
 
     w: np.ndarray
@@ -128,6 +144,8 @@ class SampleResult:
     ess_target: float | None = None
     rounding_choice: dict[str, Any] = field(default_factory=dict)
     overrelax: int = 0
+    method: str = "dense"
+    walk: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n_chains(self) -> int:
@@ -223,7 +241,8 @@ class SampleResult:
             "chains": self.n_chains,
             "dimension": self.poly.dim,
             "hull": self.poly.hull_method,
-            "method": "local" if self.poly.hull_method == "local" else "dense",
+            "method": self.method,
+            "walk": dict(self.walk),
             "overrelax": self.overrelax,
             "local_basis": self.poly.local.as_dict() if isinstance(self.poly, LocalPolytope) else None,
             "thin": self.thin,
@@ -267,14 +286,27 @@ def rounding_pays(poly: ReducedPolytope, run_steps: float) -> tuple[bool, dict[s
                                           "predicted_run_flops": cost_run}
 
 
+def predicted_gram_bytes(target: Target) -> float:
+    """Bytes of the billiard walk's Gram matrix, from the target's inequality rows and cones (an upper
+    bound: the hull drops rows that are constant or implicit equalities on it)."""
+    lb, ub = np.asarray(target.lb, dtype=float), np.asarray(target.ub, dtype=float)
+    rows = target.G.shape[0] + int(np.isfinite(lb).sum()) + int(np.isfinite(ub).sum())
+    rows += 3 * len(np.asarray(target.soc_normal).reshape(-1))
+    return 8.0 * rows * rows
+
+
 def choose_method(target: Target, method: str, rounding: str, direction: str) -> str:
-    """``local`` or ``dense`` for ``method``: ``auto`` is ``local`` from :data:`LOCAL_FROM_VARIABLES` variables on,
-    without second-order cones, unless a rounding or random directions (dense-only options) were asked for.
+    """``billiard``, ``local`` or ``dense`` for ``method``.
+
+    ``auto`` is ``billiard`` (rounding while sampling, :mod:`~fneopt.sampling.phases`) unless a
+    rounding or random directions (options of the dense hit-and-run) were asked for, or its Gram
+    matrix would exceed :data:`~fneopt.sampling.billiard.GRAM_LIMIT_BYTES`; then ``local`` from
+    :data:`LOCAL_FROM_VARIABLES` variables on without cones, else ``dense``.
 
     Raises
     ------
     ModelError
-        An unknown method, or ``local`` with a rounding or random directions.
+        An unknown method, or ``local`` / ``billiard`` with a rounding or random directions.
     """
     if method not in METHODS:
         raise ModelError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
@@ -282,8 +314,12 @@ def choose_method(target: Target, method: str, rounding: str, direction: str) ->
     if method == "local" and dense_only:
         raise ModelError("method 'local' walks coordinate axes of the local basis without rounding: "
                          "use rounding='none' or 'auto' and direction='coordinate', or method='dense'")
+    if method == "billiard" and dense_only:
+        raise ModelError("method 'billiard' rounds while it samples and draws its own directions: "
+                         "use rounding='auto' and direction='coordinate', or method='dense'")
     if method == "auto":
-        # second-order cones: on small 3D packings the dense walk mixed better (not yet measured at size)
+        if not dense_only and predicted_gram_bytes(target) <= GRAM_LIMIT_BYTES:
+            return "billiard"
         cones = len(np.asarray(target.soc_normal).reshape(-1)) > 0
         return "local" if target.n_vars >= LOCAL_FROM_VARIABLES and not dense_only and not cones else "dense"
     return method
@@ -408,9 +444,14 @@ def sample(
     if int(chains) < 1:
         raise ModelError(f"need chains >= 1, got {chains}")
     if reduced is not None:
-        method = "local" if isinstance(reduced, LocalPolytope) else "dense"
+        kind = "local" if isinstance(reduced, LocalPolytope) else "a dense hull"
+        if (kind == "local") != (method == "local") and method != "auto":
+            raise ModelError(f"method {method!r} does not walk the given reduced set ({kind}): "
+                             "leave method='auto' or pass the matching reduction")
+        if kind == "local":
+            method = "local"
     method = choose_method(target, method, rounding, direction)
-    if overrelax is not None and (int(overrelax) < 0 or (method == "dense" and int(overrelax) > 1)):
+    if overrelax is not None and (int(overrelax) < 0 or (method != "local" and int(overrelax) > 1)):
         raise ModelError(f"overrelax must be >= 0 and applies to the local method only, got {overrelax} "
                          f"with method {method!r}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
@@ -440,7 +481,9 @@ def sample(
             raise ModelError(f"start must have shape ({chains}, {poly.n_vars}), got {x_start.shape}")
         w_start = poly.to_reduced(x_start)
     timings["centre"] = time.perf_counter() - t
-    thin = int(thin) if thin else k
+    billiard = method == "billiard"
+    # a billiard step is a whole trajectory, which crosses the set: one per draw
+    thin = int(thin) if thin else (1 if billiard else k)
     if thin < 1:
         raise ModelError(f"thin must be >= 1, got {thin}")
     if ess is None:
@@ -450,15 +493,27 @@ def sample(
         per_chain = max(int(np.ceil(2.0 * float(ess) / chains)), 50)
         planned = int(float(ess) / chains * STEPS_PER_ESS * k)
     if burn_in is None:
-        burn_in = max(planned // 10, 10 * k)
+        # billiard: the adapting phases are the burn-in
+        burn_in = 0 if billiard else max(planned // 10, 10 * k)
 
     t = time.perf_counter()
     choice: dict[str, Any] = {"option": rounding}
     rnd = None
     reflect = 0
+    adapted: Adapted | None = None
     if local:
         choice.update(chosen="none", reason="the local method walks the axes of its sparse basis")
         reflect = OVERRELAX if overrelax is None else int(overrelax)
+    elif billiard:
+        radius = center.radius_scaled if center is not None else _inner_radius(poly, w_start)
+        adapt_deadline = None
+        if time_limit is not None:
+            adapt_deadline = t0 + ADAPT_TIME_FRACTION * float(time_limit)
+        adapted = round_while_sampling(poly, w_start, radius, rng, threads=threads, deadline=adapt_deadline, ess=ess)
+        rnd = Rounding(adapted.walker.T, len(adapted.phases), adapted.condition_w, adapted.phases[-1].condition_z,
+                       sum(p.trajectories for p in adapted.phases))
+        choice.update(chosen="while sampling", reason="billiard phases, each rounding the set from the one before",
+                      **adapted.as_dict())
     else:
         if rounding == "auto":
             pays, costs = rounding_pays(poly, chains * (planned + burn_in))
@@ -475,11 +530,16 @@ def sample(
     timings["rounding"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    if local:
+    initial = None
+    if adapted is not None:
+        walker, state = adapted.walker, adapted.state
+        initial = adapted.draws[:, ::thin] if thin > 1 else adapted.draws
+    elif local:
         walker = SparseHitAndRun(poly, threads=threads, reflect=reflect)
+        state = walker.start(w_start)
     else:
         walker = HitAndRun(poly, None if rnd is None else rnd.transform, direction, engine=engine, threads=threads)
-    state = walker.start(w_start)
+        state = walker.start(w_start)
     if burn_in:
         walker.run(state, int(burn_in), int(burn_in) + 1, rng)
     diag_seconds = 0.0
@@ -501,7 +561,8 @@ def sample(
     else:
         deadline = None if time_limit is None else t0 + float(time_limit)
         w, thin, steps, diag, diag_seconds = _run_to_ess(poly, walker, state, rng, float(ess), per_chain, thin,
-                                                        max_samples or MAX_SAMPLES, rhat_limit, progress, deadline)
+                                                        max_samples or MAX_SAMPLES, rhat_limit, progress, deadline,
+                                                        initial)
         lengths = [w.shape[1]] * chains
         timings["sampling"] = time.perf_counter() - t - diag_seconds
     timings["diagnostics"] = diag_seconds
@@ -513,25 +574,36 @@ def sample(
                         burn_in=int(burn_in), direction=direction, seconds=time.perf_counter() - t0,
                         model=target if isinstance(target, ForceModel) else None, timings=timings, steps=int(steps),
                         ess_target=None if ess is None else float(ess), rounding_choice=choice,
-                        overrelax=reflect)
+                        overrelax=reflect, method=method, walk=_walk_counts(walker, state))
 
 
-def _run_to_ess(poly: ReducedPolytope | LocalPolytope, walker: HitAndRun | SparseHitAndRun, state,
+def _run_to_ess(poly: ReducedPolytope | LocalPolytope, walker: HitAndRun | SparseHitAndRun | BilliardWalk, state,
                 rng: np.random.Generator, target: float, per_chain: int, thin: int, max_samples: int,
-                rhat_limit: float, progress: Callable[[float, str], None] | None, deadline: float | None = None
-                ) -> tuple[np.ndarray, int, int, Diagnostics, float]:
-    """Grow the run in rounds until min bulk ESS >= ``target`` and max R-hat < ``rhat_limit``
+                rhat_limit: float, progress: Callable[[float, str], None] | None, deadline: float | None = None,
+                initial: np.ndarray | None = None) -> tuple[np.ndarray, int, int, Diagnostics, float]:
+    """Grow the run in rounds until min ESS (bulk and folded) >= ``target`` and max R-hat < ``rhat_limit``
     (or ``max_samples`` draws, or the ``deadline`` of ``time.perf_counter()`` passed).
 
-    Returns the draws (chains, draws, dim), the final thinning, steps per chain, the diagnostics
-    and the seconds spent in them.
+    ``initial`` (chains, draws, dim): draws of the same walk already made (at thinning ``thin``),
+    which the run continues. Returns the draws (chains, draws, dim), the final thinning, steps per
+    chain, the diagnostics and the seconds spent in them.
     """
     chains = state.w.shape[0]
     base_thin = thin
     max_steps = max(int(max_samples) // chains, 1) * base_thin
-    w = np.empty((chains, 0, poly.dim))
-    steps = 0
-    diag_seconds = 0.0
+    w = np.empty((chains, 0, poly.dim)) if initial is None else np.ascontiguousarray(initial)
+    steps = 0 if initial is None else w.shape[1] * thin
+    if initial is not None and w.shape[1] >= MIN_DRAWS:
+        # the walk's own draws so far: the first round only adds what they lack
+        td = time.perf_counter()
+        diag0 = _diagnose(poly, w, rhat_limit, target)
+        diag_seconds0 = time.perf_counter() - td
+        min0 = diag0.min_ess if np.isfinite(diag0.min_ess) else 0.0
+        if min0 >= target and diag0.max_rhat < rhat_limit:
+            return w, thin, steps, diag0, diag_seconds0
+        growth = min(max(target / max(min0, 1.0) * 1.2, 1.25), MAX_GROWTH)
+        per_chain = max(int(np.ceil(w.shape[1] * (growth - 1.0))), 4)
+    diag_seconds = diag_seconds0 if initial is not None and w.shape[1] >= MIN_DRAWS else 0.0
     new = per_chain
     seconds_per_step = None
     while True:
@@ -584,9 +656,27 @@ def _diagnose(poly: ReducedPolytope | LocalPolytope, w: np.ndarray, rhat_limit: 
     """
     n = poly.n_vars
     ess = np.full(n, np.nan)
+    folded = np.full(n, np.nan)
     r = np.full(n, np.nan)
     if w.shape[1] >= MIN_DRAWS:
         for a in range(0, n, _VAR_BLOCK):
             idx = slice(a, min(a + _VAR_BLOCK, n))
-            ess[idx], r[idx] = ess_bulk_and_rhat(poly.full_columns(w, idx))
-    return summarise(ess, r, int(w.shape[0]), int(w.shape[1]), rhat_limit, ess_limit)
+            ess[idx], folded[idx], r[idx] = ess_bulk_folded_and_rhat(poly.full_columns(w, idx))
+    return summarise(ess, r, int(w.shape[0]), int(w.shape[1]), rhat_limit, ess_limit, folded)
+
+
+def _walk_counts(walker: HitAndRun | SparseHitAndRun | BilliardWalk, state) -> dict[str, Any]:
+    """Billiard trajectories, reflections per trajectory, rejected trajectories and the mean length
+    (after the adapting phases); empty for hit-and-run."""
+    if not isinstance(walker, BilliardWalk):
+        return {}
+    traj, refl, rejected = (int(v) for v in state.counts.sum(axis=0))
+    return {"trajectories": traj, "reflections_per_trajectory": refl / traj if traj else float("nan"),
+            "rejected": rejected, "length": walker.length}
+
+
+def _inner_radius(poly: ReducedPolytope, w: np.ndarray) -> float:
+    """Distance from the first start point to the nearest linear facet (unit rows), in ``w``: the
+    first billiard length's scale when the caller gave the start points."""
+    slack = poly.linear_slack(w[0]) / np.maximum(poly.row_norm, 1e-300)
+    return float(slack.min(initial=1.0))

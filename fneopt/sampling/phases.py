@@ -1,0 +1,207 @@
+"""Rounding while sampling: billiard-walk phases, each rounding the set from the previous one's draws.
+
+Multiphase Monte Carlo sampling (MMCS; Chalkis, Fisikopoulos, Tsigaridas, Zafeiropoulos, SoCG 2021,
+as in volesti and dingo) does not round before sampling: it samples in phases, and the draws of
+each phase give the next phase's linear map. Here a phase is a batch of billiard trajectories
+(:class:`~fneopt.sampling.billiard.BilliardWalk`) of every chain from where the previous phase
+stopped. The first phase walks in the coordinates of the barrier's Dikin ellipsoid at the start
+point (``T = chol(H^-1)``, ``H = sum_i g_i g_i^T / s_i^2`` plus the cone terms: one Hessian,
+``rows x dim^2`` flops, no Newton steps), which already sees the thin directions of a
+near-isostatic packing (Coulomb slabs ~mu fn wide) that a few unrounded trajectories cannot
+resolve. After a phase:
+
+- the covariance ``S`` of its pooled draws (the second half of each chain), in the phase's own
+  coordinates ``z``, is shrunk towards its mean variance, ``(1 - a) S + a (tr S / dim) I`` with
+  ``a = dim / (dim + n_eff)`` (``n_eff``: the median bulk ESS of the phase's coordinates), and
+  ``T' = T chol(S)`` is the next phase's map (``w = T' z'``): shrinking in ``z`` keeps what the
+  earlier map knew of directions the draws resolve poorly;
+- the mean trajectory length is the set's diameter as the phase saw it in the new coordinates
+  (twice the largest distance of a draw from the draws' mean), as MMCS tunes its billiard on a
+  burn-in.
+
+The phases stop when the set looks round in the current coordinates (the covariance's condition
+number below :data:`~fneopt.sampling.rounding.CONDITION_TARGET` or within
+:data:`~fneopt.sampling.rounding.NOISE_FACTOR` of what sampling noise alone gives), when a phase
+no longer raised the effective samples per second by :data:`RATE_GAIN`, when the draws asked for
+would take less time at the phase's rate than a further (twice as long) phase, after
+:data:`MAX_PHASES`, or when the time allowed for adapting has passed. The walk is then frozen: the last phase ran
+with the final map and length, so its draws come from the same Markov chain as every later draw
+and are kept (the chain's burn-in is every earlier phase); the draws of earlier phases, made
+while the map changed, are discarded.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fneopt.polytope import ReducedPolytope
+from fneopt.sampling.billiard import BilliardState, BilliardWalk
+from fneopt.sampling.diagnostics import ess_bulk
+from fneopt.sampling.rounding import CONDITION_TARGET, NOISE_FACTOR, _barrier, noise_condition
+
+#: largest number of phases (the first one unrounded)
+MAX_PHASES = 6
+#: a phase must raise the min ESS per second of the one before by this factor to go on adapting
+RATE_GAIN = 1.3
+#: trajectories per chain of the first phase, per dimension (at least :data:`FIRST_PHASE_MIN`)
+FIRST_PHASE_PER_DIM = 0.5
+FIRST_PHASE_MIN = 50
+#: first mean trajectory length, in inner radii (the Dikin ball's: 1) times sqrt(dim) (volesti's default)
+FIRST_LENGTH_RADII = 2.0
+#: the rate rule ("no gain") needs a phase's min ESS to be at least this (smaller ones are mostly noise)
+RATE_MIN_ESS = 50.0
+
+
+@dataclass(frozen=True, eq=False)
+class PhaseRecord:
+    """One phase: its trajectories per chain, mean length, seconds, min and median bulk ESS of the
+    hull coordinates, reflections per trajectory, and the covariance condition number in its coordinates."""
+
+    trajectories: int
+    length: float
+    seconds: float
+    min_ess: float
+    median_ess: float
+    reflections: float
+    condition_z: float
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True, eq=False)
+class Adapted:
+    """The frozen walk after the phases, its state, and the last phase's draws (kept).
+
+    Attributes
+    ----------
+    walker, state
+        The billiard walk with the final map and length, and where its chains are.
+    draws
+        Draws of the last phase, (chains, trajectories, dim), hull coordinates ``w``: from the
+        frozen walk, so they count.
+    phases
+        Every phase, in order.
+    stop
+        Why the adaptation stopped.
+    condition_w
+        Condition number of the last covariance estimate in ``w`` (how elongated the set is).
+    """
+
+    walker: BilliardWalk
+    state: BilliardState
+    draws: np.ndarray
+    phases: tuple[PhaseRecord, ...]
+    stop: str
+    condition_w: float
+    discarded: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {"phases": [p.as_dict() for p in self.phases], "stop": self.stop, "condition_w": self.condition_w,
+                "discarded_trajectories_per_chain": self.discarded, "length": self.walker.length}
+
+
+def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: float, rng: np.random.Generator, *,
+                         threads: int | None = None, max_phases: int = MAX_PHASES,
+                         deadline: float | None = None, ess: float | None = None) -> Adapted:
+    """Billiard phases from ``w_start`` (chains, dim) until the walk is frozen (module docstring).
+
+    Parameters
+    ----------
+    poly
+        The set in hull coordinates.
+    w_start
+        Start points, strictly inside (the Chebyshev centre).
+    radius
+        Chebyshev radius in ``w`` (sets the first trajectory length).
+    rng
+        Random numbers.
+    threads
+        Threads of the walk.
+    max_phases
+        Largest number of phases.
+    deadline
+        ``time.perf_counter()`` after which no new phase starts.
+    ess
+        The effective samples the run is after (per variable), if known: adapting stops once the
+        rest would take less time at the current rate than another phase.
+    """
+    k = poly.dim
+    w = np.asarray(w_start, dtype=float)
+    T = dikin_transform(poly, w[0])
+    length = FIRST_LENGTH_RADII * np.sqrt(k)
+    if T is None:
+        T = np.eye(k)
+        length *= max(float(radius), 1e-300)
+    n = max(int(FIRST_PHASE_PER_DIM * k), FIRST_PHASE_MIN)
+    records: list[PhaseRecord] = []
+    discarded = 0
+    best_rate = 0.0
+    cond_w = float("nan")
+    while True:
+        t0 = time.perf_counter()
+        walker = BilliardWalk(poly, T, length=length, threads=threads)
+        state = walker.start(w)
+        draws = walker.run(state, n, 1, rng)
+        seconds = time.perf_counter() - t0
+        w = state.w
+        flat = draws[:, draws.shape[1] // 2:].reshape(-1, k)
+        phase_ess = ess_bulk(draws)
+        finite = phase_ess[np.isfinite(phase_ess)]
+        min_ess = float(finite.min()) if finite.size else 0.0
+        n_eff = float(np.median(finite)) if finite.size else 1.0
+        cov = np.atleast_2d(np.cov(flat, rowvar=False))
+        Tinv = np.linalg.inv(T)
+        cov_z = Tinv @ cov @ Tinv.T
+        cov_z = 0.5 * (cov_z + cov_z.T)
+        tr = float(np.trace(cov_z)) / k
+        ev_z = np.linalg.eigvalsh(0.5 * (cov_z + cov_z.T))
+        cond_z = float(ev_z[-1] / max(ev_z[0], 1e-300 * max(ev_z[-1], 1e-300)))
+        ev_w = np.linalg.eigvalsh(0.5 * (cov + cov.T))
+        cond_w = float(ev_w[-1] / max(ev_w[0], 1e-300 * max(ev_w[-1], 1e-300)))
+        records.append(PhaseRecord(n, length, seconds, min_ess, n_eff, walker.reflections_per_trajectory(state),
+                                   cond_z))
+        rate = min_ess / max(seconds, 1e-9)
+        stop = ""
+        noise = noise_condition(k, n_eff)     # inf: too few effective draws to judge the shape
+        if cond_z < CONDITION_TARGET or (np.isfinite(noise) and cond_z < NOISE_FACTOR * noise):
+            stop = "round"
+        elif len(records) > 1 and min_ess >= RATE_MIN_ESS and rate < RATE_GAIN * best_rate:
+            stop = "no gain"
+        elif ess is not None and (ess - min_ess) / max(rate, 1e-300) < 2.0 * seconds:
+            stop = "enough"
+        elif len(records) >= max_phases:
+            stop = "max phases"
+        elif deadline is not None and time.perf_counter() >= deadline:
+            stop = "time"
+        elif not (np.isfinite(tr) and tr > 0):
+            stop = "degenerate covariance"
+        if stop:
+            return Adapted(walker, state, draws, tuple(records), stop, cond_w, discarded)
+        best_rate = max(best_rate, rate)
+        discarded += n
+        a = k / (k + n_eff)
+        T = T @ np.linalg.cholesky((1.0 - a) * cov_z + a * tr * np.eye(k))
+        z = np.linalg.solve(T, (flat - flat.mean(axis=0)).T)
+        length = 2.0 * float(np.sqrt((z * z).sum(axis=0)).max())
+        n *= 2
+
+
+def dikin_transform(poly: ReducedPolytope, w: np.ndarray) -> np.ndarray | None:
+    """``chol(H^-1)`` of the barrier Hessian ``H`` at the interior point ``w``: the unit ball in the new
+    coordinates is the Dikin ellipsoid there, which lies inside the set. None where ``H`` is not
+    positive definite to working precision."""
+    value, _, hess = _barrier(poly, np.asarray(w, dtype=float))
+    if not np.isfinite(value):
+        return None
+    hess = 0.5 * (hess + hess.T)
+    try:
+        L = np.linalg.cholesky(hess)                  # H = L L^T, so H^-1 = L^-T L^-1
+    except np.linalg.LinAlgError:
+        return None
+    inv = np.linalg.inv(L)                            # T T^T = H^-1 with T = L^-T (upper), made lower by QR
+    return np.linalg.cholesky(inv.T @ inv)

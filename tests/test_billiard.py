@@ -1,0 +1,166 @@
+"""The billiard walk with rounding while sampling (the default walk): exact marginals, agreement with
+hit-and-run, balance of every draw, units, and a stopping rule that overrelaxation cannot fool."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy import stats
+
+from fneopt.model import build_model
+from fneopt.network import Network
+from fneopt.polytope import reduce
+from fneopt.sampling.billiard import BilliardWalk
+from fneopt.sampling.diagnostics import MixingWarning
+from fneopt.sampling.sampler import sample
+from fneopt.scenes.jammed import jammed
+from fneopt.solve import ConicProblem
+
+#: every draw satisfies the constraints to this (scaled variables, absolute)
+SAMPLE_TOL = 1e-9
+#: KS tests: family-wise significance, split over the marginals tested (Bonferroni)
+KS_ALPHA = 0.01
+#: two samplers of the same set agree on a per-variable mean / standard deviation within this many standard errors
+AGREE_SE = 5.0
+#: variance of a Uniform(0, 1) marginal and the variance of its squared deviation, E(x - 1/2)^4 - (1/12)^2
+CUBE_VAR = 1.0 / 12.0
+CUBE_VAR_OF_SQ = 1.0 / 80.0 - 1.0 / 144.0
+
+
+def _quiet(target, n=None, **options):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MixingWarning)
+        return sample(target, n, **options)
+
+
+def simplex(n: int) -> ConicProblem:
+    return ConicProblem.from_arrays(A_eq=np.ones((1, n)), b_eq=[1.0], lb=np.zeros(n))
+
+
+def cube(n: int) -> ConicProblem:
+    return ConicProblem.from_arrays(A_eq=np.zeros((0, n)), b_eq=np.zeros(0), lb=np.zeros(n), ub=np.ones(n))
+
+
+def single_cone(mu: float) -> ConicProblem:
+    return ConicProblem(A_eq=sp.csr_matrix((0, 3)), b_eq=np.zeros(0), G=sp.csr_matrix((0, 3)), h=np.zeros(0),
+                        lb=np.full(3, -np.inf), ub=np.array([1.0, np.inf, np.inf]),
+                        soc_normal=np.array([0]), soc_tangent=np.array([[1, 2]]), mu=mu)
+
+
+@pytest.mark.parametrize("n", [3, 8])
+def test_simplex_marginals_are_beta(n):
+    res = sample(simplex(n), 2000, seed=40 + n, chains=4, thin=3, method="billiard")
+    assert res.summary()["method"] == "billiard"
+    assert res.diagnostics.min_ess > 0.5 * 2000
+    for k in range(n):
+        p = stats.kstest(res.x[:, k], stats.beta(1, n - 1).cdf).pvalue
+        assert p > KS_ALPHA / n, f"marginal {k}: KS p = {p:.2e}"
+
+
+def test_cone_marginals_are_exact():
+    # uniform in ||x_t|| <= mu x0 <= mu: x0 ~ Beta(3, 1) and (|x_t| / (mu x0))^2 ~ Uniform(0, 1); every
+    # reflection off the curved surface is a cone reflection of the kernel
+    mu = 0.7
+    res = sample(single_cone(mu), 3000, seed=5, chains=4, thin=3, method="billiard")
+    assert res.walk["reflections_per_trajectory"] > 1
+    assert stats.kstest(res.x[:, 0], stats.beta(3, 1).cdf).pvalue > KS_ALPHA / 2
+    radial = (np.linalg.norm(res.x[:, 1:], axis=1) / (mu * res.x[:, 0])) ** 2
+    assert stats.kstest(radial, "uniform").pvalue > KS_ALPHA / 2
+    assert np.all(np.linalg.norm(res.x[:, 1:], axis=1) <= mu * res.x[:, 0] * (1 + 1e-12))
+
+
+def test_a_trajectory_keeps_every_point_inside_and_rejects_past_its_reflection_cap():
+    poly = reduce(simplex(6))
+    walk = BilliardWalk(poly, length=50.0, max_reflections=3)    # long runs: most meet more than 3 facets
+    state = walk.start(np.zeros((2, poly.dim)))
+    draws = walk.run(state, 200, 1, np.random.default_rng(1))
+    assert state.counts[:, 2].sum() > 0                          # rejected trajectories stay put
+    x = poly.to_full(draws.reshape(-1, poly.dim))
+    assert x.min() >= -SAMPLE_TOL and np.abs(x.sum(axis=1) - 1).max() < SAMPLE_TOL
+
+
+def _moments_agree(a, b) -> None:
+    """Per-variable means and standard deviations of two runs within AGREE_SE standard errors (ESS-based)."""
+    xa, xb = a.x, b.x
+    ea, eb = a.diagnostics.ess, b.diagnostics.ess
+    sa, sb = xa.std(axis=0), xb.std(axis=0)
+    live = (sa > 1e-9) & (sb > 1e-9) & np.isfinite(ea) & np.isfinite(eb)
+    se_mean = np.sqrt(sa ** 2 / ea + sb ** 2 / eb)
+    z_mean = np.abs(xa.mean(axis=0) - xb.mean(axis=0))[live] / se_mean[live]
+    se_sd = np.sqrt(sa ** 2 / (2 * ea) + sb ** 2 / (2 * eb))
+    z_sd = np.abs(sa - sb)[live] / se_sd[live]
+    assert z_mean.max() < AGREE_SE, f"means differ by {z_mean.max():.1f} standard errors"
+    assert z_sd.max() < AGREE_SE, f"standard deviations differ by {z_sd.max():.1f} standard errors"
+
+
+@pytest.mark.parametrize("mu", [None, 0.5], ids=["frictionless", "mu=0.5"])
+def test_billiard_agrees_with_hit_and_run_on_a_100_disk_packing(mu):
+    model = build_model(jammed(100, 2, pressure=1e-2, seed=3), mu=mu)
+    billiard = _quiet(model, seed=1, ess=200)
+    dense = _quiet(model, seed=2, ess=200, method="dense")
+    assert billiard.summary()["method"] == "billiard"
+    assert billiard.diagnostics.min_ess >= 200 and dense.diagnostics.min_ess >= 200
+    _moments_agree(billiard, dense)
+    assert max(billiard.max_violation().values()) < SAMPLE_TOL
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mu", [None, 0.5], ids=["frictionless", "mu=0.5"])
+def test_billiard_agrees_with_the_local_walk_on_a_300_disk_packing(mu):
+    model = build_model(jammed(300, 2, pressure=1e-2, seed=3), mu=mu)
+    billiard = _quiet(model, seed=1, ess=200)
+    local = _quiet(model, seed=2, ess=200, method="local")
+    _moments_agree(billiard, local)
+
+
+def test_billiard_on_a_near_isostatic_packing_agrees_with_hit_and_run():
+    """A packing compressed only just past jamming (pressure 1e-3) with little friction: a thin polytope
+    (Coulomb slabs ~mu fn wide) where the unrounded walks crawl; billiard against Dikin-rounded hit-and-run."""
+    model = build_model(jammed(100, 2, pressure=1e-3, seed=5), mu=0.01)    # D = 110, Chebyshev radius 8e-4 <f>
+    billiard = _quiet(model, seed=3, ess=200)
+    dense = _quiet(model, seed=4, ess=200, method="dense", rounding="dikin")
+    assert billiard.diagnostics.max_rhat < 1.01
+    _moments_agree(billiard, dense)
+
+
+def test_3d_cones_agree_with_hit_and_run():
+    model = build_model(jammed(40, 3, pressure=1e-2, seed=2), mu=0.5)
+    billiard = _quiet(model, seed=5, ess=200)
+    dense = _quiet(model, seed=6, ess=200, method="dense")
+    assert billiard.summary()["method"] == "billiard" and len(billiard.poly.cones) > 0
+    _moments_agree(billiard, dense)
+    assert max(billiard.max_violation().values()) < SAMPLE_TOL
+
+
+def test_statistics_do_not_depend_on_units():
+    """Lengths x 1e-3 and forces x 1e-2: the same polytope in scaled variables, statistics scaled by 1e-2."""
+    net = jammed(100, 2, pressure=1e-2, seed=3)
+    small = Network.from_arrays(net.position * 1e-3, net.radius * 1e-3, net.i, net.j, box=net.box * 1e-3,
+                                branch=net.branch * 1e-3, normal=net.normal)
+    # pressure is force / length^(d-1) in 2D: forces x 1e-2 with lengths x 1e-3 is pressure x 10
+    ma, mb = build_model(net, mu=0.5, pressure=1e-2), build_model(small, mu=0.5, pressure=1e-2 * 1e-2 / 1e-3)
+    a, b = _quiet(ma, seed=9, ess=200), _quiet(mb, seed=10, ess=200)
+    assert mb.force_scale == pytest.approx(1e-2 * ma.force_scale, rel=1e-12)
+    assert a.poly.dim == b.poly.dim and a.diagnostics.min_ess >= 200 and b.diagnostics.min_ess >= 200
+    _moments_agree(a, b)                     # scaled variables x = f / force_scale
+    fa, fb = a.load_bearing_forces(np.float64)[0], b.load_bearing_forces(np.float64)[0]
+    se = np.sqrt(fa.var(axis=0) / a.diagnostics.ess[:fa.shape[1]])
+    live = se > 0
+    assert np.max(np.abs(fb.mean(axis=0) / 1e-2 - fa.mean(axis=0))[live] / (np.sqrt(2) * se[live])) < AGREE_SE
+
+
+@pytest.mark.parametrize("method", ["local", "billiard"])
+def test_the_stopping_rule_on_the_cube_matches_the_variance_errors(method):
+    """On the unit cube the overrelaxed local walk's bulk ESS can exceed the draws while the variance is
+    off; the stopping rule takes the smaller of the bulk and folded ESS, so the ESS it claims bounds the
+    error of every variance: rms z-score of the variances about 1 (ESS-based standard errors)."""
+    n = 10
+    res = _quiet(cube(n), seed=3, ess=400, method=method)
+    d = res.diagnostics
+    assert d.min_ess >= 400 and d.max_rhat < 1.01
+    claimed = np.minimum(d.ess, d.ess_folded)
+    z = (res.x.var(axis=0) - CUBE_VAR) / np.sqrt(CUBE_VAR_OF_SQ / claimed)
+    assert np.sqrt(np.mean(z ** 2)) < 2.5, z
