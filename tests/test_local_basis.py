@@ -87,6 +87,27 @@ def test_more_rows_than_variables():
     assert _projector_gap(lb.basis.toarray(), dense) < 1e-8
 
 
+def test_columns_off_the_null_space_by_more_than_the_check_are_polished():
+    """A state left ~1e-9 off null(A) (a nearly singular window) is projected back, not refused."""
+    from fneopt.polytope import RowSpace
+    from fneopt.sampling.local_basis import _polish, _unit_columns
+
+    model = build_model(jammed(100, 2, pressure=1e-2, seed=3), mu=0.5)
+    form = linear_form(model)
+    eqs = hull_equalities(form, find_implicit_equalities(form))
+    rows = RowSpace(eqs.A_hull, eqs.b_hull)
+    lb = local_null_basis(eqs.A_hull, rows=rows)
+    B = lb.basis.tolil()
+    B[0, 3] = B[0, 3] + 1e-8                     # column 3 now leaves ~1e-8 of some unit row
+    B = _unit_columns(B.tocsc())
+    assert np.abs((rows.As @ B).toarray()).max() > LOCAL_RESIDUAL
+    polished = _polish(B, rows.As, rows)
+    assert np.abs((rows.As @ polished).toarray()).max() <= LOCAL_RESIDUAL
+    assert (polished[:, :3] != lb.basis[:, :3]).nnz == 0            # the others are untouched
+    _, dense = affine_hull(eqs.A_hull, eqs.b_hull, np.zeros(form.n_vars), method="dense")
+    assert _projector_gap(polished.toarray(), dense) < 1e-8
+
+
 def test_local_walk_on_a_lattice_with_more_hull_rows_than_variables():
     """triangular(4) under a uniaxial stress: 48 variables, 51 hull rows; the local walk samples it."""
     from fneopt.scenes.lattices import triangular

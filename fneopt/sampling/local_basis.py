@@ -176,14 +176,40 @@ def local_null_basis(A: sp.spmatrix, sizes: tuple[int, ...] = WINDOW_SIZES, rows
     columns = [_columns(n, chosen.states)]
     if not chosen.full:
         columns.append(_remainder(rows, columns[0], target - local, rng))
-    B = sp.hstack(columns, format="csc")
-    norms = np.sqrt(np.asarray(B.multiply(B).sum(axis=0)).ravel())
-    B = (B @ sp.diags(1.0 / np.where(norms > 0, norms, 1.0))).tocsc()
-    B.sort_indices()
+    B = _unit_columns(sp.hstack(columns, format="csc"))
+    B = _polish(B, As, rows)
     residual = float(np.max(np.abs((As @ B).data), initial=0.0))
     if residual > LOCAL_RESIDUAL:
         raise ModelError(f"the local basis leaves |A B| = {residual:.1e} > {LOCAL_RESIDUAL:g}")
     return LocalBasis(B, local, tuple(passes), basis_condition(B), residual, time.perf_counter() - t0)
+
+
+def _unit_columns(B: sp.spmatrix) -> sp.csc_matrix:
+    norms = np.sqrt(np.asarray(B.multiply(B).sum(axis=0)).ravel())
+    B = (B @ sp.diags(1.0 / np.where(norms > 0, norms, 1.0))).tocsc()
+    B.sort_indices()
+    return B
+
+
+def _polish(B: sp.csc_matrix, As: sp.csr_matrix, rows: RowSpace) -> sp.csc_matrix:
+    """Columns whose ``|A_s b|`` exceeds :data:`LOCAL_RESIDUAL` projected onto ``null(A)`` (twice, by the
+    sparse projector of ``rows``) and made unit again.
+
+    A window's null vector of a nearly singular cluster (near-isostatic packings) can leave ~1e-10
+    of unit rows and columns, whatever the units of the network; the projection removes it at
+    the price of a denser column (usually a handful of columns).
+    """
+    col_res = np.asarray(abs(As @ B).max(axis=0).todense()).ravel()
+    bad = np.flatnonzero(col_res > LOCAL_RESIDUAL)
+    if not bad.size:
+        return B
+    X = B[:, bad].toarray()
+    for _ in range(2):
+        X = rows.project_null(X)
+    X /= np.maximum(np.linalg.norm(X, axis=0), 1e-300)
+    B = B.tolil()
+    B[:, bad] = X
+    return _unit_columns(B.tocsc())
 
 
 def _distinct(states: list[tuple[np.ndarray, np.ndarray]]) -> list[tuple[np.ndarray, np.ndarray]]:
