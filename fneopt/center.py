@@ -26,7 +26,6 @@ Units: ``radius`` is in force units (the scaled radius times ``force_scale``); f
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -39,6 +38,7 @@ from fneopt.errors import ModelError, VerificationError, require_model
 from fneopt.model import ForceModel, Residuals
 from fneopt.polytope import ReducedPolytope, Target, reduce, solve_with_fallback, zero_force_contacts
 from fneopt.solve import ConicProblem, SolverOptions, Status
+from fneopt.solve.rescale import column_scaled
 
 
 @dataclass(frozen=True)
@@ -172,7 +172,7 @@ def chebyshev_center(target: Target, *, solver: str = "auto", options: SolverOpt
     D = np.ones(n + 1 + K)
     D[form.tangent] = t
     D[r_col] = t
-    scaled = _scaled_problem(problem, D, form.mu / t if K else form.mu)
+    scaled = column_scaled(problem, D, form.mu / t if K else form.mu)
     cost = np.zeros(n + 1 + K)
     cost[r_col] = -1.0
     sol, backend_name = solve_with_fallback(scaled, cost, solver, options)  # INACCURATE: re-solved elsewhere
@@ -260,22 +260,6 @@ def _center_problem(poly: ReducedPolytope, kappa: np.ndarray) -> ConicProblem:
                         soc_normal=np.arange(K) + n + 1, soc_tangent=form.cone_tangent[poly.cones].copy(), mu=form.mu,
                         eq_labels=tuple(f"equality {k}" for k in range(A.shape[0])),
                         ineq_labels=tuple(f"inequality {k}" for k in range(G.shape[0])))
-
-
-def _scaled_problem(problem: ConicProblem, D: np.ndarray, mu: float) -> ConicProblem:
-    """``problem`` in ``y = x / D`` with every row of unit norm (``D`` > 0; the cones' mu becomes ``mu``)."""
-    if np.all(D == 1.0):
-        return problem
-
-    def unit(M, rhs):
-        M = sp.csr_matrix(M @ sp.diags(D))
-        norms = np.sqrt(np.asarray(M.multiply(M).sum(axis=1)).ravel())
-        norms[norms == 0] = 1.0
-        return sp.csr_matrix(sp.diags(1.0 / norms) @ M), np.asarray(rhs, dtype=float) / norms
-
-    A, b = unit(problem.A_eq, problem.b_eq)
-    G, h = unit(problem.G, problem.h)
-    return dataclasses.replace(problem, A_eq=A, b_eq=b, G=G, h=h, lb=problem.lb / D, ub=problem.ub / D, mu=mu)
 
 
 def _check_inside(poly: ReducedPolytope, w: np.ndarray, r: float, margin: float, kappa: np.ndarray,

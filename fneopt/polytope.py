@@ -39,12 +39,14 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg
 
-from fneopt.errors import FneoptError, InfeasibleError, ModelError, SolverError, VerificationError, require_model
+from fneopt.errors import InfeasibleError, ModelError, SolverError, VerificationError
 from fneopt.model import ForceModel
 from fneopt.solve import ConicProblem, Solution, SolverOptions, Status, VerifyTolerance, get_backend, minimize
-from fneopt.solve.verified import describe_imposed
+from fneopt.solve.linear_form import LinearForm, Target, friction_scaled, linear_form
+from fneopt.solve.rescale import proven_empty
 
-Target = ForceModel | ConicProblem
+# LinearForm, linear_form, friction_scaled and Target live in fneopt.solve.linear_form; imported here
+# for the callers of fneopt.polytope
 
 #: largest number of variables for the dense QR basis of the affine hull (Q is n x n float64)
 DENSE_HULL_LIMIT = 8000
@@ -69,138 +71,6 @@ IMPLICIT_THRESHOLD = 0.5
 CONFIRM_SLACK = 1e-7
 #: relative tolerance (times the largest |R_ii|, times max(shape)) of the rank decision in the QR
 RANK_RTOL = 1.0
-
-
-@dataclass(frozen=True, eq=False)
-class LinearForm:
-    """The feasible set with every linear inequality as a row (full space, scaled variables).
-
-    Attributes
-    ----------
-    A_eq, b_eq
-        Equalities ``A_eq x = b_eq``.
-    G, h
-        All linear inequalities ``G x <= h``: the target's ``G`` rows, then its finite lower
-        bounds (``-x_j <= -lb_j``), then its finite upper bounds.
-    labels
-        One label per row of ``G``.
-    bound_variable
-        For bound rows the variable index, -1 for general rows.
-    cone_normal, cone_tangent, mu
-        Second-order cones ``||x[cone_tangent[k]]|| <= mu x[cone_normal[k]]``.
-    """
-
-    A_eq: sp.csr_matrix
-    b_eq: np.ndarray
-    G: sp.csr_matrix
-    h: np.ndarray
-    labels: tuple[str, ...]
-    bound_variable: np.ndarray
-    cone_normal: np.ndarray
-    cone_tangent: np.ndarray
-    mu: float
-    #: one label per row of ``A_eq`` (the model's: "force x grain 3", "stress xx", ...)
-    eq_labels: tuple[str, ...] = ()
-    #: tangential (friction) variables, whose range is ~ mu times the normal forces' (see
-    #: :func:`friction_scaled`); empty for frictionless models and plain problems without cones
-    tangent: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    #: the friction coefficient bounding ``|x[tangent]|`` by ``friction`` times the normal forces (0: none)
-    friction: float = 0.0
-    #: what the target imposes, in its own words and units ("no force network balances wall loads
-    #: {...}, mu = 0.4"): the message of an empty set, whichever solve finds it empty
-    imposed: str = "the constraints have no common point"
-
-    @property
-    def n_vars(self) -> int:
-        return int(self.A_eq.shape[1])
-
-    @property
-    def n_cones(self) -> int:
-        return int(len(self.cone_normal))
-
-
-def linear_form(target: Target) -> LinearForm:
-    """The :class:`LinearForm` of a force model or a plain conic problem.
-
-    Returns
-    -------
-    LinearForm
-        Every linear inequality as a row of ``G x <= h`` (finite variable bounds included), the
-        equalities and the cones of ``target``, in its (scaled) variables.
-
-    Raises
-    ------
-    NotAModelError
-        ``target`` is a Network or another object without equality rows.
-    """
-    require_model(target, "this function")
-    n = target.n_vars
-    lb = np.asarray(target.lb, dtype=float)
-    ub = np.asarray(target.ub, dtype=float)
-    lo = np.flatnonzero(np.isfinite(lb))
-    hi = np.flatnonzero(np.isfinite(ub))
-    eye = sp.identity(n, format="csr")
-    G = sp.vstack([sp.csr_matrix(target.G), -eye[lo], eye[hi]], format="csr")
-    h = np.concatenate([np.asarray(target.h, dtype=float), -lb[lo], ub[hi]])
-    base = list(target.ineq_labels) if len(target.ineq_labels) == target.G.shape[0] else [
-        f"inequality {k}" for k in range(target.G.shape[0])]
-    cone_n = np.asarray(target.soc_normal, dtype=np.int64).reshape(-1)
-    cone_t = np.asarray(target.soc_tangent, dtype=np.int64).reshape(-1, 2)
-    if isinstance(target, ForceModel):
-        names = _variable_names(target)
-        tangent = np.arange(target.n_contacts, n, dtype=np.int64) if target.frictional else cone_t.ravel()
-        friction = float(target.mu) if target.frictional else 0.0
-    else:
-        names = [f"x[{k}]" for k in range(n)]
-        tangent = cone_t.ravel()
-        friction = float(target.mu) if len(cone_n) else 0.0
-    labels = base + [f"{names[k]} >= {lb[k]:g}" for k in lo] + [f"{names[k]} <= {ub[k]:g}" for k in hi]
-    bound_var = np.concatenate([np.full(target.G.shape[0], -1), lo, hi]).astype(np.int64)
-    n_eq = target.A_eq.shape[0]
-    eq_labels = tuple(target.eq_labels) if len(target.eq_labels) == n_eq else tuple(f"equality {k}" for k in range(n_eq))
-    return LinearForm(sp.csr_matrix(target.A_eq), np.asarray(target.b_eq, dtype=float), G, h, tuple(labels),
-                      bound_var, cone_n, cone_t, float(target.mu) if len(cone_n) else 0.0, eq_labels,
-                      np.unique(tangent).astype(np.int64), friction, describe_imposed(target))
-
-
-def friction_scaled(form: LinearForm, mu: float) -> tuple[LinearForm, np.ndarray]:
-    """The same set in variables ``y = x / D`` whose rows all have a slack on the normal forces' scale.
-
-    A Coulomb row ``ft - mu fn <= 0`` is slack by at most ~``2 mu fn``: at mu = 1e-8 that is below any
-    solver's tolerance, and a threshold on the scale of ``x`` takes every Coulomb row for an implicit
-    equality (a 2D N = 200 packing at mu = 1e-8 came out 0-dimensional, its "centre" with fn down to
-    -0.06 <f>). With ``D = mu`` on the tangential variables (:attr:`LinearForm.tangent`, for mu < 1)
-    and every row scaled to unit norm, the row reads ``u - fn <= 0`` (``u = ft / mu``) and its slack
-    ranges over ~``fn``; the cones become ``||u|| <= y_n``. The map is linear and invertible, so
-    implicit equalities (and which cones sit at their apex or on one ray) are the same in ``y``;
-    lengths are not, so only the search uses it.
-
-    Returns
-    -------
-    scaled, D
-        The form in ``y`` (row order and labels unchanged) and the per-variable scale (``x = D y``).
-    """
-    D = np.ones(form.n_vars)
-    t = min(float(mu), 1.0)
-    if not (len(form.tangent) and 0 < t < 1):
-        return form, D
-    D[form.tangent] = t
-    A, b = _unit_rows(sp.csr_matrix(form.A_eq @ sp.diags(D)), form.b_eq)
-    G, h = _unit_rows(sp.csr_matrix(form.G @ sp.diags(D)), form.h)
-    scaled = dataclasses.replace(form, A_eq=A, b_eq=b, G=G, h=h, mu=form.mu / t if form.n_cones else form.mu)
-    return scaled, D
-
-
-def _unit_rows(M: sp.csr_matrix, rhs: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
-    """Rows of ``M x <= rhs`` (or ``=``) divided by their Euclidean norms (zero rows left as they are)."""
-    norms = np.sqrt(np.asarray(M.multiply(M).sum(axis=1)).ravel())
-    norms[norms == 0] = 1.0
-    return sp.csr_matrix(sp.diags(1.0 / norms) @ M), np.asarray(rhs, dtype=float) / norms
-
-
-def _variable_names(model: ForceModel) -> list[str]:
-    ids = model.network.contact_id
-    return [f"f{comp} contact {cid}" for comp in model.component_names for cid in ids]
 
 
 @dataclass(frozen=True)
@@ -292,24 +162,12 @@ def find_implicit_equalities(form: LinearForm, solver: str = "auto", options: So
 
 
 def _raise_if_empty(form: LinearForm) -> None:
-    """Raise :class:`InfeasibleError` (in the form's own words) when a feasibility solve proves ``form`` empty.
-
-    HiGHS for LPs, Clarabel with cones; any other outcome returns (the caller raises its own error).
-    """
-    problem = ConicProblem(A_eq=form.A_eq, b_eq=form.b_eq, G=form.G, h=form.h, lb=np.full(form.n_vars, -np.inf),
-                           ub=np.full(form.n_vars, np.inf), soc_normal=form.cone_normal, soc_tangent=form.cone_tangent,
-                           mu=form.mu, eq_labels=form.eq_labels, ineq_labels=form.labels)
-    backend = get_backend("clarabel" if problem.has_cones else "highs", problem)
-    try:
-        outcome = backend.open(problem, None).minimize(np.zeros(form.n_vars))  # type: ignore[arg-type]
-    except FneoptError:
-        return
-    if outcome.status is Status.INFEASIBLE:
-        rows: tuple[str, ...] = ()
-        weight = None if outcome.farkas_eq is None else np.abs(np.asarray(outcome.farkas_eq, dtype=float))
-        if weight is not None and len(weight) == len(form.eq_labels) and weight.max(initial=0) > 0:
-            top = np.argsort(-weight)[:3]
-            rows = tuple(form.eq_labels[k] for k in top if weight[k] > 1e-9 * weight.max())
+    """Raise :class:`InfeasibleError` in the form's own words when a feasibility solve proves it empty."""
+    rows = proven_empty(ConicProblem(
+        A_eq=form.A_eq, b_eq=form.b_eq, G=form.G, h=form.h, lb=np.full(form.n_vars, -np.inf),
+        ub=np.full(form.n_vars, np.inf), soc_normal=form.cone_normal, soc_tangent=form.cone_tangent, mu=form.mu,
+        eq_labels=form.eq_labels, ineq_labels=form.labels))
+    if rows is not None:
         raise InfeasibleError(form.imposed, rows)
 
 
@@ -450,9 +308,8 @@ def solve_with_fallback(problem: ConicProblem, cost: np.ndarray, solver: str = "
                         options: SolverOptions | None = None) -> tuple[Solution, str]:
     """Verified minimum of ``cost @ x`` over ``problem`` and the name of the backend that found it.
 
-    The backend is :func:`pick_backend`'s. Any failure but a proof of infeasibility (a stop short
-    of its tolerance, status INACCURATE, e.g. Clarabel's AlmostSolved on a thin polytope, its
-    iteration cap on an empty one, HiGHS's kSolveError on an empty walled frame), or an
+    The backend is :func:`pick_backend`'s. A stop short of its tolerance (status INACCURATE, e.g.
+    Clarabel's AlmostSolved on a thin polytope, or its iteration cap on an empty one), or an
     'optimal' point that fails verification
     (HiGHS on the homogenised implicit-equality LP of a polytope ~1e-6 from empty: the scale
     ``lam`` ~ 1e6 turns its relative feasibility tolerance into absolute residuals ~1e-6), is
@@ -463,14 +320,18 @@ def solve_with_fallback(problem: ConicProblem, cost: np.ndarray, solver: str = "
     InfeasibleError
         The set is empty.
     SolverError, VerificationError
-        Both solves failed.
+        Both solves failed (or the first failed otherwise than INACCURATE or verification: a
+        numerical error is raised as it is; :func:`find_implicit_equalities` then asks a
+        feasibility LP whether the set is empty, HiGHS's kSolveError on an empty walled frame).
     """
     backend = pick_backend(solver, problem)
     session = backend.open(problem, options)  # type: ignore[arg-type]
     tol = VerifyTolerance(backend.default_verify, backend.default_verify)
     try:
         return minimize(session, cost, tol), backend.name
-    except (SolverError, VerificationError):
+    except (SolverError, VerificationError) as exc:
+        if isinstance(exc, SolverError) and exc.status not in (Status.INACCURATE.value, Status.ITERATION_LIMIT.value):
+            raise  # an empty set behind it is told by the caller (find_implicit_equalities: a feasibility LP)
         name, fb_options = fallback_backend(problem, backend.name)
         fb = get_backend(name, problem)  # type: ignore[arg-type]
         fb_tol = VerifyTolerance(fb.default_verify, fb.default_verify)

@@ -160,25 +160,16 @@ def _side_loads(path: Path):
     return measured_wall_loads(load_network(path), per="side")
 
 
-def test_the_fallback_re_solves_after_any_solver_failure(monkeypatch):
-    # a numerical error of the first backend goes to the fallback, as an inaccurate stop does
-    from fneopt.solve import ConicProblem
+def test_a_numerical_error_on_a_non_empty_set_stays_a_solver_error(monkeypatch, jammed60):
+    # the feasibility LP behind a failed search finds the set non-empty: the failure is reported as it is (exit 4)
+    model = build_model(jammed60, mu=0.3, pressure=1e-2)
 
-    problem = ConicProblem.from_arrays(A_eq=np.ones((1, 2)), b_eq=[1.0], lb=np.zeros(2))
-    real = polytope.minimize
-    calls = []
+    def stalled(*args, **kwargs):
+        raise SolverError("highs", "numerical_error", "raw status 'kSolveError'")
 
-    def first_fails(session, cost, tol):
-        calls.append(type(session).__name__)
-        if len(calls) == 1:
-            raise SolverError("highs", "numerical_error", "raw status 'kSolveError'")
-        return real(session, cost, tol)
-
-    monkeypatch.setattr(polytope, "minimize", first_fails)
-    sol, name = polytope.solve_with_fallback(problem, np.array([1.0, 2.0]))
-    assert name == "clarabel" and len(calls) == 2
-    # the fallback is a Clarabel solve at FALLBACK_TOLERANCE: its point is that close to the vertex (x 2 variables)
-    assert sol.x == pytest.approx([1.0, 0.0], abs=2 * polytope.FALLBACK_TOLERANCE)
+    monkeypatch.setattr(polytope, "solve_with_fallback", stalled)
+    with pytest.raises(SolverError, match="kSolveError"):
+        find_implicit_equalities(linear_form(model))
 
 
 @pytest.fixture
