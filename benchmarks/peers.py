@@ -2,14 +2,21 @@
 
 Every peer samples the same set, fneopt's hull coordinates ``G w <= h`` of
 :func:`fneopt.polytope.reduce` (dense ``G``; polytopes only, no second-order cones), from the same
-strictly interior start (the Chebyshev centre), and is scored the same way: the minimum over all
-full-space variables (``poly.to_full(w)``) of the bulk ESS of
-:func:`fneopt.sampling.diagnostics.ess_bulk`, divided by its whole wall time (setup plus sampling),
-with the maximum split R-hat beside it (an ESS from chains that have not mixed, R-hat >= 1.01, is
-an unreliable figure).
+strictly interior start (the Chebyshev centre), and is scored the same way as fneopt's own runs: the
+minimum over all full-space variables (``poly.to_full(w)``) of the bulk and the folded ESS of
+:func:`fneopt.sampling.diagnostics.ess_bulk_folded_and_rhat`, divided by its whole wall time (setup
+plus sampling), with the maximum rank split R-hat beside it (an ESS from chains that have not mixed,
+R-hat >= 1.01, is an unreliable figure).
 
 - hopsy (:func:`run_hopsy`): ``UniformCoordinateHitAndRunProposal``, 4 chains run sequentially in
-  one process, thinning ``dim``; optionally on ``hopsy.round`` (PolyRound), whose time is ``setup_s``.
+  one process, thinning ``dim``; optionally on ``hopsy.round`` (PolyRound), whose time is ``setup_s``;
+  or ``BilliardWalkProposal`` (thinning 1, step size the Chebyshev radius times ``2 sqrt(dim)``,
+  volesti's default billiard length).
+- MMCS on hopsy (:func:`run_hopsy_mmcs`): multiphase sampling as volesti's MMCS does it, built on hopsy's
+  billiard walk: phases of doubling length, each rounding the polytope by the Cholesky factor of the
+  previous phase's sample covariance (hopsy's ``transformation`` / ``shift``) and setting the
+  billiard length to the diameter the phase saw; the last phase's map is kept for the scored run,
+  and only the scored run's draws count.
 - polytopewalk (:func:`run_polytopewalk`): the dense ``Ax <= b`` barrier walks (Dikin, Vaidya,
   John) with their default radius ``r = 0.5``, 4 independently seeded chains run one after the
   other, every step kept (no thinning: their steps are costly, their draws cheap to store).
@@ -33,7 +40,7 @@ import numpy as np
 from fneopt.center import chebyshev_center
 from fneopt.model import build_model
 from fneopt.polytope import ReducedPolytope, reduce
-from fneopt.sampling.diagnostics import RHAT_LIMIT, ess_bulk, rhat
+from fneopt.sampling.diagnostics import RHAT_LIMIT, ess_bulk, ess_bulk_folded_and_rhat
 from fneopt.scenes.jammed import jammed
 
 #: fewest kept draws per chain: fneopt's split-chain bulk ESS is NaN below 8 (4 per half chain); a peer whose
@@ -58,7 +65,7 @@ def mixing(poly: ReducedPolytope, w: np.ndarray) -> tuple[float, float]:
     Returns
     -------
     min_ess, max_rhat
-        ``nanmin(ess_bulk(poly.to_full(w)))`` and ``nanmax(rhat(...))`` (split rank-normalised R-hat; the
+        The smallest bulk or folded ESS and the largest R-hat over ``poly.to_full(w)`` (rank split R-hat; the
         ESS figure means little unless R-hat is below :data:`~fneopt.sampling.diagnostics.RHAT_LIMIT`);
         NaN when no variable varies or there are fewer than :data:`MIN_DRAWS` draws per chain.
     """
@@ -67,7 +74,8 @@ def mixing(poly: ReducedPolytope, w: np.ndarray) -> tuple[float, float]:
     x = poly.to_full(w)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        ess, r = ess_bulk(x), rhat(x)
+        bulk, folded, r = ess_bulk_folded_and_rhat(x)
+        ess = np.fmin(bulk, folded)
         return (float(np.nanmin(ess)) if np.isfinite(ess).any() else float("nan"),
                 float(np.nanmax(r)) if np.isfinite(r).any() else float("nan"))
 
@@ -109,7 +117,7 @@ def _too_short(n: int, per_step_s: float, seconds: float, warm: float) -> str:
 
 
 def run_hopsy(poly: ReducedPolytope, start_w: np.ndarray, seconds: float, seed: int, rounded: bool = False,
-              chains: int = 4) -> dict:
+              chains: int = 4, billiard_radius: float | None = None) -> dict:
     """hopsy's uniform coordinate hit-and-run on ``poly.G w <= poly.h`` for about ``seconds`` of sampling.
 
     ``hopsy.Problem(G, h, starting_point=start_w)`` (optionally ``hopsy.round`` of it, timed as
@@ -133,6 +141,9 @@ def run_hopsy(poly: ReducedPolytope, start_w: np.ndarray, seconds: float, seed: 
         Sample ``hopsy.round(problem)`` (PolyRound: slow, cubic-ish in the dimension) instead.
     chains
         Number of chains.
+    billiard_radius
+        Given: hopsy's ``BilliardWalkProposal`` with step size ``2 sqrt(dim) billiard_radius``
+        (thinning 1) instead of coordinate hit-and-run.
 
     Returns
     -------
@@ -155,13 +166,19 @@ def run_hopsy(poly: ReducedPolytope, start_w: np.ndarray, seconds: float, seed: 
         t0 = time.perf_counter()
         problem = hopsy.round(problem)
         setup_s = time.perf_counter() - t0
-    mcs, rngs = hopsy.setup(problem, seed, n_chains=chains, proposal=hopsy.UniformCoordinateHitAndRunProposal)
-    thin = poly.dim
+    if billiard_radius is None:
+        mcs, rngs = hopsy.setup(problem, seed, n_chains=chains, proposal=hopsy.UniformCoordinateHitAndRunProposal)
+        thin = poly.dim
+    else:
+        mcs, rngs = hopsy.setup(problem, seed, n_chains=chains, proposal=hopsy.BilliardWalkProposal)
+        for mc in mcs:
+            mc.proposal.stepsize = 2.0 * np.sqrt(poly.dim) * billiard_radius
+        thin = 1
 
     warm, n_warm = _calibrate(lambda n: hopsy.sample(mcs, rngs, n_samples=n, thinning=thin), seconds)
     per_step = warm / (chains * n_warm * thin)
     n_draws = int((seconds - warm) / (chains * thin * per_step))
-    name = "hopsy CHR" + (" + hopsy.round" if rounded else "")
+    name = ("hopsy CHR" if billiard_radius is None else "hopsy billiard") + (" + hopsy.round" if rounded else "")
     if n_draws < MIN_DRAWS:
         return _result(name, poly, np.empty((chains, 0, poly.dim)), setup_s=setup_s, seconds=warm, warmup_s=warm,
                        steps_per_chain=n_warm * thin, ns_per_step=1e9 * per_step, chains=chains, thinning=thin,
@@ -174,6 +191,74 @@ def run_hopsy(poly: ReducedPolytope, start_w: np.ndarray, seconds: float, seed: 
                    warmup_s=warm, steps_per_chain=(n_warm + n_draws) * thin, ns_per_step=1e9 * run / (chains * n_draws * thin),
                    chains=chains, thinning=thin, acceptance=float(np.mean(acc)),
                    max_violation=float(np.max(w @ poly.G.T - poly.h)))
+
+
+def run_hopsy_mmcs(poly: ReducedPolytope, start_w: np.ndarray, seconds: float, seed: int, radius: float,
+                   chains: int = 4, phases: int = 4, adapt_share: float = 0.5) -> dict:
+    """MMCS-style sampling built on hopsy's billiard walk (module docstring) for about ``seconds``.
+
+    Phase ``p`` runs ``max(dim/2, 50) 2^p`` billiard steps per chain on the polytope rounded by the
+    previous phase (phase 0: unrounded, step ``2 sqrt(dim) radius``); after it the map becomes
+    ``T' = chol(Sigma)`` of the phase's draws (second halves, shrunk towards the mean variance by
+    ``dim / (dim + n_eff)``), the shift their mean and the step size twice the largest distance of a
+    draw from that mean in the new coordinates. Phases stop after ``phases`` or once they used
+    ``adapt_share`` of ``seconds``; the rest of the budget is the scored run from the phases' end points.
+    """
+    import hopsy
+
+    G = np.asarray(poly.G, dtype=float)
+    h = np.asarray(poly.h, dtype=float)
+    k = poly.dim
+    T, shift = np.eye(k), np.zeros(k)
+    step = 2.0 * np.sqrt(k) * radius
+    points = np.repeat(np.asarray(start_w, dtype=float)[None], chains, axis=0)
+    n = max(k // 2, 50)
+    t_start = time.perf_counter()
+    rng_seed = seed
+    done_phases = 0
+
+    def make(T, shift, step, points, seed):
+        problem = hopsy.Problem(G @ T, h - G @ shift, transformation=T, shift=shift)
+        mcs, rngs = hopsy.setup(problem, seed, n_chains=chains, proposal=hopsy.BilliardWalkProposal)
+        for mc, x in zip(mcs, points):
+            mc.proposal.stepsize = step
+            mc.state = x                                    # hopsy takes states in the original space
+        return mcs, rngs
+
+    while done_phases < phases and time.perf_counter() - t_start < adapt_share * seconds:
+        mcs, rngs = make(T, shift, step, points, rng_seed)
+        _, w = hopsy.sample(mcs, rngs, n_samples=n, thinning=1)
+        w = np.asarray(w)                                   # original (hull) coordinates
+        points = w[:, -1]
+        flat = w[:, n // 2:].reshape(-1, k)
+        n_eff = float(np.nanmedian(ess_bulk(w)))
+        cov = np.atleast_2d(np.cov(flat, rowvar=False))
+        a = k / (k + max(n_eff, 1.0))
+        cov = (1 - a) * cov + a * (np.trace(cov) / k) * np.eye(k)
+        T = np.linalg.cholesky(0.5 * (cov + cov.T))
+        shift = flat.mean(axis=0)
+        z = np.linalg.solve(T, (flat - shift).T)
+        step = 2.0 * float(np.sqrt((z * z).sum(axis=0)).max())
+        n *= 2
+        rng_seed += 1
+        done_phases += 1
+    adapt = time.perf_counter() - t_start
+    mcs, rngs = make(T, shift, step, points, rng_seed)
+    warm, n_warm = _calibrate(lambda m: hopsy.sample(mcs, rngs, n_samples=m, thinning=1), max(seconds - adapt, 1e-3))
+    per_step = warm / (chains * n_warm)
+    n_draws = int((seconds - adapt - warm) / (chains * per_step))
+    if n_draws < MIN_DRAWS:
+        return _result("MMCS on hopsy", poly, np.empty((chains, 0, k)), setup_s=adapt, seconds=warm, warmup_s=warm,
+                       steps_per_chain=n_warm, ns_per_step=1e9 * per_step, chains=chains, thinning=1,
+                       note=_too_short(n_draws, chains * per_step, seconds - adapt, warm), phases=done_phases)
+    t0 = time.perf_counter()
+    acc, w = hopsy.sample(mcs, rngs, n_samples=n_draws, thinning=1)
+    run = time.perf_counter() - t0
+    w = np.asarray(w)
+    return _result("MMCS on hopsy", poly, w, setup_s=adapt, seconds=warm + run, warmup_s=warm,
+                   steps_per_chain=n_warm + n_draws, ns_per_step=1e9 * run / (chains * n_draws), chains=chains,
+                   thinning=1, acceptance=float(np.mean(acc)), phases=done_phases,
+                   max_violation=float(np.max(w @ G.T - h)))
 
 
 def run_polytopewalk(poly: ReducedPolytope, start_w: np.ndarray, seconds: float, seed: int, walk: str = "dikin",

@@ -11,11 +11,13 @@ draw order, chains one after the other), per-contact diagnostics ``ess_fn`` / ``
 variable order: fn of every load-bearing contact, then each tangential component); with the local
 method the basis is sparse and stored as ``basis_data``, ``basis_indices``, ``basis_indptr``,
 ``basis_shape`` (``scipy.sparse.csc_matrix((data, indices, indptr), shape)``).
-``--method local|dense|auto`` picks the walk (``local``: sparse basis of local self-stress states,
-the default from 1000 force variables on), ``--overrelax R`` its overrelaxation cycle. ``--stats-only``
+``--method auto|billiard|local|dense`` picks the walk (``auto``, the default: the billiard walk with
+rounding while sampling wherever its Gram matrix fits; ``local``: coordinate hit-and-run along a
+sparse basis of local self-stress states, ``--overrelax R`` its overrelaxation cycle; ``dense``:
+hit-and-run on an orthonormal hull basis with ``--rounding``). ``--stats-only``
 writes no draws: per-contact means and standard deviations (``fn_mean``, ``fn_std``, ...), the
 P(f) histogram of ``fn / <fn>`` (``pf_edges``, ``pf_density``, ``pf_error``) and the diagnostics.
-``--ess E`` runs until every force component has bulk ESS >= E and R-hat < 1.01. With fewer than
+``--ess E`` runs until every force component has bulk and folded ESS >= E and R-hat < 1.01. With fewer than
 ``MIN_DRAWS`` (8) draws per chain (``--n`` below 8 times ``--chains``) the draws are written but the
 ESS and R-hat are unavailable: NaN in the npz, ``null`` in the JSON (with the reason in
 ``null_reasons``), ``status`` ``not_mixed`` and a warning saying why.
@@ -103,7 +105,8 @@ def cmd_sample(args: argparse.Namespace) -> int:
         print(f"{net.source}: {rows} samples of {m} load-bearing contacts ({result.n_chains} chains, "
               f"thin {result.thin}, dimension {result.poly.dim}) in {result.seconds:.2f} s")
         if diag.enough_draws:
-            print(f"  min bulk ESS {diag.min_ess:.1f}, max R-hat {diag.max_rhat:.4f}, "
+            print(f"  min ESS {diag.min_ess:.1f} (bulk {diag.min_ess_bulk:.1f}, folded {diag.min_ess_folded:.1f}), "
+                  f"max R-hat {diag.max_rhat:.4f}, {result.method} walk, "
                   f"{summary['ess_per_second']:.1f} ESS/s; wrote {args.out}")
         else:
             print(f"  ESS and R-hat not available (fewer than {MIN_DRAWS} draws per chain); wrote {args.out}")
@@ -191,22 +194,25 @@ def register(subparsers) -> None:
     p.add_argument("--n", type=positive_int, default=None,
                    help="number of samples (rows), over all chains (or use --ess)")
     p.add_argument("--ess", type=positive_float, default=None,
-                   help="run until every force component has bulk ESS >= this and R-hat < 1.01")
+                   help="run until every force component has bulk and folded ESS >= this and R-hat < 1.01")
     p.add_argument("--max-samples", type=positive_int, default=None,
                    help="with --ess: cap on the draws walked (default 2e6 at the starting thinning)")
     p.add_argument("--time-limit", type=positive_float, default=None,
                    help="with --ess: start no new round after this many seconds (reports what was reached)")
     p.add_argument("--seed", type=nonnegative_int, required=True, help="random seed")
     p.add_argument("--chains", type=positive_int, default=4, help="independent chains (run as one batch)")
-    p.add_argument("--thin", type=positive_int, default=None, help="hit-and-run steps per sample (default: the dimension)")
+    p.add_argument("--thin", type=positive_int, default=None,
+                   help="steps per sample (default: one billiard trajectory; hit-and-run: the dimension)")
     p.add_argument("--burn-in", type=nonnegative_int, default=None, help="steps per chain discarded first")
     p.add_argument("--direction", choices=["coordinate", "random"], default="coordinate")
     p.add_argument("--rounding", choices=["auto", "dikin", "covariance", "none"], default="auto",
-                   help="auto: dikin unless its predicted cost exceeds half the run")
-    p.add_argument("--method", choices=["auto", "local", "dense"], default="auto",
-                   help="local: coordinate steps along a sparse basis of local self-stress states (cost per step: "
-                        "the rows a state touches); dense: an orthonormal hull basis with --rounding; auto: local "
-                        "from 1000 force variables on")
+                   help="dense hit-and-run: auto is dikin unless its predicted cost exceeds half the run (the "
+                        "billiard walk rounds while it samples; dikin/covariance select --method dense)")
+    p.add_argument("--method", choices=["auto", "billiard", "local", "dense"], default="auto",
+                   help="billiard: billiard walk with rounding while sampling; local: coordinate steps along a "
+                        "sparse basis of local self-stress states; dense: hit-and-run on an orthonormal hull basis "
+                        "with --rounding; auto: billiard where its Gram matrix fits (2 GB), else local from 1000 "
+                        "force variables on, else dense")
     p.add_argument("--overrelax", type=nonnegative_int, default=None,
                    help="local method: sweeps per overrelaxation cycle (all but the last reflect about the chord "
                         "midpoint; default 16, 0 = plain hit-and-run)")

@@ -1,21 +1,31 @@
 """Uniform (flat-measure) samples of a force polytope or a plain conic set.
 
 Pipeline: reduce to the affine hull (:mod:`fneopt.polytope`), Chebyshev centre
-(:mod:`fneopt.center`) as the start of every chain, covariance rounding by pilot runs
-(:mod:`~fneopt.sampling.rounding`; the pilots double as burn-in), then hit-and-run
-(:mod:`~fneopt.sampling.hit_and_run`) of all chains as one batch, thinned, and the ESS / R-hat
-diagnostics (:mod:`~fneopt.sampling.diagnostics`) with a :class:`MixingWarning` when the chains
-have not mixed. The measure is uniform in the scaled variables ``x = f / force_scale`` on the
-hull, i.e. uniform in the forces: every valid force network has equal weight.
+(:mod:`fneopt.center`) as the start of every chain, then one of three walks (:func:`choose_method`):
 
-Start-up costs are timed and reported (:attr:`SampleResult.timings`). ``rounding="auto"`` (the
-default) uses the Dikin rounding unless its predicted cost exceeds half the predicted run
-(:func:`rounding_pays`): on a 300-disk jammed packing (dimension 79) it costs ~5 ms and gives
-~9x the ESS per step of the unrounded walk, at dimension ~1000 its dense Newton steps cost
-minutes. With ``ess=N`` the run grows in rounds until every variable's bulk ESS reaches ``N``
-and its R-hat is below ``rhat_limit``; recorded draws whose autocorrelation time exceeds
-:data:`THIN_AT` draws are thinned on the way (keeping the most recent), so the diagnostics and
-the output stay proportional to the ESS asked for, not to the steps walked.
+- ``billiard`` (the default): the billiard walk of :mod:`~fneopt.sampling.billiard` with rounding
+  while sampling (:mod:`~fneopt.sampling.phases`: phases from the Dikin ellipsoid at the centre,
+  each rounding the set from the previous one's draws, until the walk is frozen; the frozen walk's
+  draws are kept, the adapting ones discarded). A trajectory crosses the set, so an effective
+  sample costs a few trajectories: on a near-isostatic LAMMPS packing (2D, N = 1000, mu = 0.3,
+  dimension 244, condition ~1e5) the whole run to ESS 200 and R-hat 1.01 took ~36 s where the
+  overrelaxed local coordinate walk had ESS 35 after 122 s;
+- ``dense``: hit-and-run along an orthonormal hull basis with the ``rounding`` option (Dikin
+  ellipsoid when :func:`rounding_pays`, pilot covariance), coordinate or random directions;
+- ``local``: coordinate hit-and-run along a sparse basis of local self-stress states
+  (:mod:`~fneopt.sampling.local_basis`), where the billiard walk's Gram matrix would not fit.
+
+All chains run as one batch (threads over chain groups) and are checked by the ESS / R-hat
+diagnostics (:mod:`~fneopt.sampling.diagnostics`: bulk and folded ESS, rank split R-hat, a
+:class:`MixingWarning` when the chains have not mixed). The measure is uniform in the scaled
+variables ``x = f / force_scale`` on the hull, i.e. uniform in the forces: every valid force
+network has equal weight.
+
+Start-up costs are timed and reported (:attr:`SampleResult.timings`). With ``ess=N`` the run grows
+in rounds until every variable's bulk and folded ESS reach ``N`` and its R-hat is below
+``rhat_limit``; recorded draws whose autocorrelation time exceeds :data:`THIN_AT` draws are
+thinned on the way (keeping the most recent), so the diagnostics and the output stay proportional
+to the ESS asked for, not to the steps walked.
 """
 
 from __future__ import annotations
