@@ -58,9 +58,11 @@ def cmd_sample(args: argparse.Namespace) -> int:
         raise ModelError(f"--out must name a .npz file, got {args.out!r}")
     if args.n is None and args.ess is None:
         raise ModelError("give --n (number of samples) or --ess (effective samples to reach)")
+    distributed = args.dask or args.scheduler is not None
+    _check_distributed_options(args, distributed)
     net = load(args.network)
     model = model_from_args(args, net)
-    show = sys.stderr.isatty() if args.progress is None else args.progress
+    show = (sys.stderr.isatty() if args.progress is None else args.progress) and not distributed
     bar = _ProgressBar() if show else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MixingWarning)
@@ -68,11 +70,19 @@ def cmd_sample(args: argparse.Namespace) -> int:
             # one BLAS thread: the sampler's own threads use the cores (two OpenBLAS threads made the
             # dense hull of a 5000-disk packing 14x slower on 2 cores)
             with threadpool_limits(limits=1, user_api="blas"):
-                result = sample(model, args.n, seed=args.seed, chains=args.chains, thin=args.thin,
-                                burn_in=args.burn_in, direction=args.direction, rounding=args.rounding,
-                                method=args.method, overrelax=args.overrelax, solver=args.solver, ess=args.ess,
-                                max_samples=args.max_samples, time_limit=args.time_limit, threads=args.threads,
-                                progress=None if bar is None else bar.update)
+                if distributed:
+                    from fneopt.sampling.distributed import sample_on_dask
+
+                    result = sample_on_dask(model, args.n, seed=args.seed, chains=args.chains, ess=args.ess,
+                                            scheduler=args.scheduler, workers=args.workers or 2, method=args.method,
+                                            solver=args.solver, time_limit=args.time_limit,
+                                            max_samples=args.max_samples)
+                else:
+                    result = sample(model, args.n, seed=args.seed, chains=args.chains, thin=args.thin,
+                                    burn_in=args.burn_in, direction=args.direction, rounding=args.rounding,
+                                    method=args.method, overrelax=args.overrelax, solver=args.solver, ess=args.ess,
+                                    max_samples=args.max_samples, time_limit=args.time_limit, threads=args.threads,
+                                    progress=None if bar is None else bar.update)
         finally:
             if bar is not None:
                 bar.close()
@@ -113,6 +123,24 @@ def cmd_sample(args: argparse.Namespace) -> int:
         for text in mixing:
             print(f"  warning: {text}")
     return 0
+
+
+def _check_distributed_options(args: argparse.Namespace, distributed: bool) -> None:
+    """Refuse, in one line, options that do not reach the chosen path (Dask tasks or one process)."""
+    if not distributed:
+        if args.workers is not None:
+            raise ModelError("--workers sets the worker processes of --dask: give --dask (or --scheduler), or "
+                             "--threads for the sampler's threads in this process")
+        return
+    if args.dask and args.scheduler is not None:
+        raise ModelError("give --dask (a local cluster) or --scheduler ADDRESS, not both")
+    given = [name for name, value, default in (("--threads", args.threads, None), ("--thin", args.thin, None),
+                                               ("--burn-in", args.burn_in, None), ("--overrelax", args.overrelax, None),
+                                               ("--direction", args.direction, "coordinate"),
+                                               ("--rounding", args.rounding, "auto")) if value != default]
+    if given:
+        raise ModelError(f"{', '.join(given)} do not apply to chains on Dask (each task runs the default walk of "
+                         "its method on one thread): leave them out or run without --dask/--scheduler")
 
 
 def _arrays(args: argparse.Namespace, model, result) -> dict[str, np.ndarray]:
@@ -217,6 +245,10 @@ def register(subparsers) -> None:
                    help="local method: sweeps per overrelaxation cycle (all but the last reflect about the chord "
                         "midpoint; default 16, 0 = plain hit-and-run)")
     p.add_argument("--threads", type=positive_int, default=None, help="sampler threads (default: the cores available)")
+    p.add_argument("--dask", action="store_true", help="run the chains as tasks on a local dask cluster of --workers processes")
+    p.add_argument("--scheduler", default=None, help="run the chains as tasks on the dask.distributed scheduler at this address")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="with --dask: worker processes, and tasks sharing the chains (default 2)")
     p.add_argument("--float64", action="store_true", help="write forces in float64 (default float32)")
     out_kind = p.add_mutually_exclusive_group()
     out_kind.add_argument("--reduced", action="store_true",
