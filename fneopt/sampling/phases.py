@@ -33,7 +33,7 @@ while the map changed, are discarded.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -89,6 +89,8 @@ class Adapted:
         Why the adaptation stopped.
     condition_w
         Condition number of the last covariance estimate in ``w`` (how elongated the set is).
+    discarded
+        Trajectories per chain of the earlier phases (made while the map changed; not kept).
     """
 
     walker: BilliardWalk
@@ -98,7 +100,6 @@ class Adapted:
     stop: str
     condition_w: float
     discarded: int = 0
-    extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return {"phases": [p.as_dict() for p in self.phases], "stop": self.stop, "condition_w": self.condition_w,
@@ -117,7 +118,7 @@ def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: flo
     w_start
         Start points, strictly inside (the Chebyshev centre).
     radius
-        Chebyshev radius in ``w`` (sets the first trajectory length).
+        Chebyshev radius in ``w``: the scale of the first trajectory length where the Dikin map is unavailable.
     rng
         Random numbers.
     threads
