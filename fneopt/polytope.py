@@ -364,6 +364,9 @@ class ReducedPolytope:
         Cone data: ``x_n = xn0 + Bn w`` (K,), (K, dim); ``x_t = xt0 + Bt w`` (K, 2), (K, 2, dim).
     hull_method
         ``"dense"`` (QR of ``A^T``) or ``"sparse"`` (:func:`sparse_affine_hull`).
+    orthonormal
+        Whether ``basis`` has orthonormal columns (as :func:`reduce` returns it; a sampler may walk
+        the same set in other coordinates ``w' = M^-1 w``, with ``basis M``).
     """
 
     form: LinearForm
@@ -383,6 +386,7 @@ class ReducedPolytope:
     xt0: np.ndarray
     mu: float
     hull_method: str = "dense"
+    orthonormal: bool = True
 
     @property
     def dim(self) -> int:
@@ -401,8 +405,14 @@ class ReducedPolytope:
         return self.x0[index] + np.asarray(w) @ self.basis[index].T
 
     def to_reduced(self, x: np.ndarray) -> np.ndarray:
-        """Orthogonal projection of full-space points onto hull coordinates."""
-        return (np.asarray(x) - self.x0) @ self.basis
+        """Hull coordinates of full-space points: the orthogonal projection (least squares for a basis
+        that is not orthonormal)."""
+        d = np.asarray(x) - self.x0
+        if self.orthonormal:
+            return d @ self.basis
+        flat = d.reshape(-1, self.n_vars)
+        w = np.linalg.lstsq(self.basis, flat.T, rcond=None)[0].T
+        return w.reshape(*d.shape[:-1], self.dim)
 
     def linear_slack(self, w: np.ndarray) -> np.ndarray:
         """``h - G w`` for points ``w`` (..., dim)."""

@@ -164,3 +164,18 @@ def test_the_stopping_rule_on_the_cube_matches_the_variance_errors(method):
     claimed = np.minimum(d.ess, d.ess_folded)
     z = (res.x.var(axis=0) - CUBE_VAR) / np.sqrt(CUBE_VAR_OF_SQ / claimed)
     assert np.sqrt(np.mean(z ** 2)) < 2.5, z
+
+
+@pytest.mark.parametrize("mu", [1e-7, 1e-3])
+def test_tiny_friction_is_walked_in_friction_scaled_coordinates(mu):
+    """Coulomb slabs ~mu fn wide (condition ~1/mu^2 in hull coordinates): the walk runs in coordinates of
+    ft / mu, mixes, and every draw keeps |ft| <= mu fn relative to mu fn itself."""
+    model = build_model(jammed(60, 2, pressure=1e-2, seed=2), mu=mu)
+    res = _quiet(model, seed=1, ess=100)
+    assert res.rounding_choice["coordinates"].startswith("friction-scaled")
+    assert res.diagnostics.min_ess >= 100 and res.diagnostics.max_rhat < 1.01
+    fn, ft = res.load_bearing_forces(np.float64)
+    ratio = np.abs(ft[..., 0]) / (mu * fn)
+    assert np.nanmax(ratio) <= 1 + 1e-6
+    assert np.nanmean(ratio) > 0.1               # the slabs are explored, not collapsed onto ft = 0
+    assert res.max_violation()["equality"] < SAMPLE_TOL

@@ -58,6 +58,8 @@ def cmd_sample(args: argparse.Namespace) -> int:
         raise ModelError(f"--out must name a .npz file, got {args.out!r}")
     if args.n is None and args.ess is None:
         raise ModelError("give --n (number of samples) or --ess (effective samples to reach)")
+    if args.ess is None and (args.max_samples is not None or args.time_limit is not None):
+        raise ModelError("--max-samples and --time-limit bound a run to --ess: give --ess, or --n alone")
     distributed = args.dask or args.scheduler is not None
     _check_distributed_options(args, distributed)
     net = load(args.network)
@@ -100,7 +102,11 @@ def cmd_sample(args: argparse.Namespace) -> int:
     arrays.update(min_ess=np.float64(diag.min_ess), max_rhat=np.float64(diag.max_rhat),
                   seconds=np.float64(result.seconds), seed=np.int64(args.seed), thin=np.int64(result.thin),
                   center_radius=np.float64(summary.get("center_radius", np.nan)))
-    np.savez(args.out, **arrays)   # uncompressed: float draws hardly compress and zlib costs seconds
+    from fneopt.io import atomic_open
+
+    # uncompressed: float draws hardly compress and zlib costs seconds; atomic: a failed write keeps the old file
+    with atomic_open(args.out) as fh:
+        np.savez(fh, **arrays)
     summary["timings"]["output"] = time.perf_counter() - t_out
     summary["timings"]["process"] = time.perf_counter() - t_start
     m = model.n_contacts

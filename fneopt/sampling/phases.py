@@ -32,6 +32,7 @@ while the map changed, are discarded.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -53,6 +54,8 @@ FIRST_PHASE_MIN = 50
 FIRST_LENGTH_RADII = 2.0
 #: the rate rule ("no gain") needs a phase's min ESS to be at least this (smaller ones are mostly noise)
 RATE_MIN_ESS = 50.0
+#: below this friction coefficient the walk runs in friction-scaled hull coordinates (:func:`friction_coordinates`)
+FRICTION_SCALED_BELOW = 1e-2
 
 
 @dataclass(frozen=True, eq=False)
@@ -206,3 +209,29 @@ def dikin_transform(poly: ReducedPolytope, w: np.ndarray) -> np.ndarray | None:
         return None
     inv = np.linalg.inv(L)                            # T T^T = H^-1 with T = L^-T (upper), made lower by QR
     return np.linalg.cholesky(inv.T @ inv)
+
+
+def friction_coordinates(poly: ReducedPolytope) -> tuple[ReducedPolytope, np.ndarray] | None:
+    """The same set in hull coordinates of the friction-scaled variables (tangential forces over mu), or None.
+
+    A Coulomb slab ``|ft| <= mu fn`` is ~``mu fn`` wide: at mu = 1e-8 the set's covariance in the
+    hull coordinates ``w`` has a condition number ~1e16, beyond what a Cholesky factor or a sample
+    covariance resolves in double precision. In ``y = x / D`` (``D = mu`` on the tangential
+    variables) the slabs are ~``fn`` wide; with ``D^-1 B = Q R`` (thin QR), ``u = R w`` are
+    orthonormal hull coordinates of ``y`` and the returned polytope is the same set in ``u``
+    (``basis R^-1``, rows ``G R^-1``; the uniform measure is the same, a linear map having a constant
+    Jacobian). Returns that polytope and ``R^-1``, or None for frictionless sets and
+    ``mu >= FRICTION_SCALED_BELOW``.
+    """
+    form = poly.form
+    mu = float(form.friction)
+    if not (len(form.tangent) and 0.0 < mu < FRICTION_SCALED_BELOW):
+        return None
+    scale = np.ones(poly.n_vars)
+    scale[form.tangent] = mu
+    R = np.linalg.qr(poly.basis / scale[:, None], mode="r")
+    M = np.linalg.inv(R)
+    G = poly.G @ M
+    return dataclasses.replace(poly, basis=poly.basis @ M, G=np.ascontiguousarray(G),
+                               row_norm=np.linalg.norm(G, axis=1), Bn=poly.Bn @ M,
+                               Bt=np.einsum("kad,de->kae", poly.Bt, M), orthonormal=False), M

@@ -53,7 +53,7 @@ from fneopt.sampling.diagnostics import (
 )
 from fneopt.sampling.hit_and_run import DIRECTIONS, ENGINES, HitAndRun
 from fneopt.sampling.local_basis import LocalPolytope, reduce_local
-from fneopt.sampling.phases import Adapted, round_while_sampling
+from fneopt.sampling.phases import Adapted, friction_coordinates, round_while_sampling
 from fneopt.sampling.rounding import Rounding, covariance_rounding, dikin_rounding
 from fneopt.sampling.sparse_walk import SparseHitAndRun
 from fneopt.solve import SolverOptions
@@ -516,6 +516,12 @@ def sample(
         reflect = OVERRELAX if overrelax is None else int(overrelax)
     elif billiard:
         radius = center.radius_scaled if center is not None else _inner_radius(poly, w_start)
+        scaled = friction_coordinates(poly)
+        if scaled is not None:
+            # tiny friction: walk where the Coulomb slabs are as wide as the normal forces' range
+            poly, M = scaled
+            w_start = np.linalg.solve(M, w_start.T).T
+            choice["coordinates"] = "friction-scaled (tangential forces over mu)"
         adapt_deadline = None
         if time_limit is not None:
             adapt_deadline = t0 + ADAPT_TIME_FRACTION * float(time_limit)
