@@ -111,7 +111,8 @@ class Adapted:
 
 def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: float, rng: np.random.Generator, *,
                          threads: int | None = None, max_phases: int = MAX_PHASES,
-                         deadline: float | None = None, ess: float | None = None) -> Adapted:
+                         deadline: float | None = None, ess: float | None = None,
+                         max_trajectories: int | None = None) -> Adapted:
     """Billiard phases from ``w_start`` (chains, dim) until the walk is frozen (module docstring).
 
     Parameters
@@ -133,6 +134,9 @@ def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: flo
     ess
         The effective samples the run is after (per variable), if known: adapting stops once the
         rest would take less time at the current rate than another phase.
+    max_trajectories
+        No new phase starts once the phases have used this many trajectories per chain (a run of a
+        fixed number of draws adapts for about as long as it samples).
     """
     k = poly.dim
     w = np.asarray(w_start, dtype=float)
@@ -182,6 +186,8 @@ def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: flo
             stop = "max phases"
         elif deadline is not None and time.perf_counter() >= deadline:
             stop = "time"
+        elif max_trajectories is not None and discarded + 3 * n > max_trajectories:
+            stop = "budget"
         elif not (np.isfinite(tr) and tr > 0):
             stop = "degenerate covariance"
         if stop:
