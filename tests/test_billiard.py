@@ -158,7 +158,8 @@ def test_the_stopping_rule_on_the_cube_matches_the_variance_errors(method):
     off; the stopping rule takes the smaller of the bulk and folded ESS, so the ESS it claims bounds the
     error of every variance: rms z-score of the variances about 1 (ESS-based standard errors)."""
     n = 10
-    res = _quiet(cube(n), seed=3, ess=400, method=method)
+    options = {"overrelax": 16} if method == "local" else {}
+    res = _quiet(cube(n), seed=3, ess=400, method=method, **options)
     d = res.diagnostics
     assert d.min_ess >= 400 and d.max_rhat < 1.01
     claimed = np.minimum(d.ess, d.ess_folded)
@@ -179,3 +180,12 @@ def test_tiny_friction_is_walked_in_friction_scaled_coordinates(mu):
     assert np.nanmax(ratio) <= 1 + 1e-6
     assert np.nanmean(ratio) > 0.1               # the slabs are explored, not collapsed onto ft = 0
     assert res.max_violation()["equality"] < SAMPLE_TOL
+
+
+def test_the_local_walk_overrelaxes_only_where_the_folded_ess_gains():
+    """On the cube two reflecting sweeps undo each other (antithetic draws): the default pilot sees the
+    folded ESS drop and walks plainly."""
+    res = _quiet(cube(10), seed=3, ess=200, method="local")
+    pilot = res.rounding_choice["overrelax_pilot"]
+    assert res.overrelax == 0 == pilot["chosen"]
+    assert pilot["median_folded_ess_overrelax_16"] < pilot["median_folded_ess_overrelax_0"]

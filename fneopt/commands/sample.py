@@ -245,7 +245,7 @@ def register(subparsers) -> None:
     p.add_argument("--method", choices=["auto", "billiard", "local", "dense"], default="auto",
                    help="billiard: billiard walk with rounding while sampling; local: coordinate steps along a "
                         "sparse basis of local self-stress states; dense: hit-and-run on an orthonormal hull basis "
-                        "with --rounding; auto: billiard where its Gram matrix fits (2 GB), else local from 1000 "
+                        "with --rounding; auto: billiard where its Gram matrix fits (4 GB), else local from 1000 "
                         "force variables on, else dense")
     p.add_argument("--overrelax", type=nonnegative_int, default=None,
                    help="local method: sweeps per overrelaxation cycle (all but the last reflect about the chord "

@@ -33,7 +33,7 @@ from fneopt.polytope import ReducedPolytope
 from fneopt.sampling.hit_and_run import _pool, default_threads
 
 #: largest Gram matrix (bytes) the walk builds; beyond it the sampler uses hit-and-run
-GRAM_LIMIT_BYTES = 2.0e9
+GRAM_LIMIT_BYTES = 4.0e9
 #: a trajectory with more reflections than this times the dimension is rejected
 REFLECTIONS_PER_DIM = 50
 #: random numbers drawn per block: at most this many doubles of directions (bounds memory)

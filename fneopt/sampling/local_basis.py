@@ -199,6 +199,8 @@ def _polish(B: sp.csc_matrix, As: sp.csr_matrix, rows: RowSpace) -> sp.csc_matri
     of unit rows and columns, whatever the units of the network; the projection removes it at
     the price of a denser column (usually a handful of columns).
     """
+    if As.shape[0] == 0 or B.shape[1] == 0:
+        return B
     col_res = np.asarray(abs(As @ B).max(axis=0).todense()).ravel()
     bad = np.flatnonzero(col_res > LOCAL_RESIDUAL)
     if not bad.size:

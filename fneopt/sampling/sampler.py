@@ -70,6 +70,8 @@ LOCAL_FROM_VARIABLES = 1000
 #: local method: sweeps per cycle of overrelaxation (all but the last of every cycle reflect the point about
 #: the chord's midpoint); 16 doubled the median ESS per step on a jammed 2D N = 1000 mu = 0.3 packing
 OVERRELAX = 16
+#: local method, default ``overrelax``: pilots of this many sweeps with and without overrelaxation decide it
+OVERRELAX_PILOT_SWEEPS = 32
 #: Newton iterations assumed by the cost model of the Dikin rounding (10-40 measured)
 NEWTON_ITERATIONS = 30
 #: the Dikin rounding is always done below this predicted cost (~0.1 s): skipping only pays at large dimension
@@ -513,7 +515,12 @@ def sample(
     adapted: Adapted | None = None
     if local:
         choice.update(chosen="none", reason="the local method walks the axes of its sparse basis")
-        reflect = OVERRELAX if overrelax is None else int(overrelax)
+        if overrelax is None:
+            reflect, pilot = _choose_overrelax(poly, w_start, rng, threads)
+            choice["overrelax_pilot"] = pilot
+            w_start = pilot.pop("end")
+        else:
+            reflect = int(overrelax)
     elif billiard:
         radius = center.radius_scaled if center is not None else _inner_radius(poly, w_start)
         scaled = friction_coordinates(poly)
@@ -680,6 +687,31 @@ def _diagnose(poly: ReducedPolytope | LocalPolytope, w: np.ndarray, rhat_limit: 
             idx = slice(a, min(a + _VAR_BLOCK, n))
             ess[idx], folded[idx], r[idx] = ess_bulk_folded_and_rhat(poly.full_columns(w, idx))
     return summarise(ess, r, int(w.shape[0]), int(w.shape[1]), rhat_limit, ess_limit, folded)
+
+
+def _choose_overrelax(poly: LocalPolytope, w_start: np.ndarray, rng: np.random.Generator, threads: int | None
+                      ) -> tuple[int, dict[str, Any]]:
+    """:data:`OVERRELAX` or 0: whichever gives the larger median folded ESS per step in two pilots of
+    :data:`OVERRELAX_PILOT_SWEEPS` sweeps from ``w_start`` (overrelaxation can raise the bulk ESS of a
+    coordinate while it leaves the spread wrong, so the folded ESS decides). The pilots are burn-in:
+    the returned dict holds their figures and, under ``end``, where the chosen pilot's chains stopped."""
+    from fneopt.sampling.diagnostics import ess_folded
+
+    k = poly.dim
+    steps = OVERRELAX_PILOT_SWEEPS * k
+    record = max(1, k // 4)
+    figures: dict[str, Any] = {}
+    ends = {}
+    for reflect in (OVERRELAX, 0):
+        walker = SparseHitAndRun(poly, threads=threads, reflect=reflect)
+        state = walker.start(w_start)
+        draws = walker.run(state, steps, record, rng)
+        folded = ess_folded(poly.full_columns(draws, slice(0, poly.n_vars)))
+        figures[f"median_folded_ess_overrelax_{reflect}"] = float(np.nanmedian(folded)) if np.isfinite(folded).any() else 0.0
+        ends[reflect] = state.w.copy()
+    best = OVERRELAX if figures[f"median_folded_ess_overrelax_{OVERRELAX}"] > figures["median_folded_ess_overrelax_0"] else 0
+    figures.update(sweeps=OVERRELAX_PILOT_SWEEPS, chosen=best, end=ends[best])
+    return best, figures
 
 
 def _walk_counts(walker: HitAndRun | SparseHitAndRun | BilliardWalk, state) -> dict[str, Any]:
