@@ -88,8 +88,15 @@ def run_design(net: Path, model_opts: list[str], design: list[str], ess: float, 
            "--out", str(tmp / "s.npz")]
     with open(tmp / "s.json", "w+") as log:
         start = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.DEVNULL)
-        _, status, usage = os.wait4(proc.pid, 0)
+        # the child's own peak memory from GNU time: a child's ru_maxrss from wait4 can count the parent's
+        # pages (this process holds the peers' arrays) and read 10.8 GB for a run /usr/bin/time put at 0.57
+        timed = ["/usr/bin/time", "-f", "maxrss_kib=%M", *cmd] if Path("/usr/bin/time").exists() else cmd
+        with open(tmp / "s.err", "w+") as err:
+            proc = subprocess.Popen(timed, stdout=log, stderr=err)
+            _, status, usage = os.wait4(proc.pid, 0)
+            err.seek(0)
+            marks = [line for line in err.read().splitlines() if line.startswith("maxrss_kib=")]
+        peak_kib = float(marks[-1].split("=")[1]) if marks else float(usage.ru_maxrss)
         wall = time.perf_counter() - start
         log.seek(0)
         text = log.read()
@@ -113,7 +120,7 @@ def run_design(net: Path, model_opts: list[str], design: list[str], ess: float, 
             "steps_per_ess_bulk": kept / max(s["min_ess_bulk"], 1e-300),
             "steps_per_ess_folded": kept / max(s["min_ess_folded"], 1e-300),
             "min_ess": s["min_ess"], "max_rhat": s["max_rhat"], "ess_per_s": s["min_ess"] / wall,
-            "peak_gib": usage.ru_maxrss / 2 ** 20, "residual": s["max_residual"], "status": s["status"],
+            "peak_gib": peak_kib / 2 ** 20, "residual": s["max_residual"], "status": s["status"],
             "reflections": walk.get("reflections_per_trajectory"), "local": (s.get("local_basis") or {})}
 
 
