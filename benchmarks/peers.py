@@ -202,7 +202,8 @@ def run_hopsy_mmcs(poly: ReducedPolytope, start_w: np.ndarray, seconds: float, s
     ``T' = chol(Sigma)`` of the phase's draws (second halves, shrunk towards the mean variance by
     ``dim / (dim + n_eff)``), the shift their mean and the step size twice the largest distance of a
     draw from that mean in the new coordinates. Phases stop after ``phases`` or once they used
-    ``adapt_share`` of ``seconds``; the rest of the budget is the scored run from the phases' end points.
+    ``adapt_share`` of ``seconds`` (a phase is cut to what fits, from the step time of a short first
+    run); the rest of the budget is the scored run from the phases' end points.
     """
     import hopsy
 
@@ -225,8 +226,17 @@ def run_hopsy_mmcs(poly: ReducedPolytope, start_w: np.ndarray, seconds: float, s
             mc.state = x                                    # hopsy takes states in the original space
         return mcs, rngs
 
+    per_step = None
     while done_phases < phases and time.perf_counter() - t_start < adapt_share * seconds:
         mcs, rngs = make(T, shift, step, points, rng_seed)
+        if per_step is None:                                # hopsy's billiard step costs vary 1000-fold
+            t_probe = time.perf_counter()
+            hopsy.sample(mcs, rngs, n_samples=2, thinning=1)
+            per_step = (time.perf_counter() - t_probe) / (2 * chains)
+        left = adapt_share * seconds - (time.perf_counter() - t_start)
+        n = min(n, int(left / (chains * per_step)))
+        if n < 2 * MIN_DRAWS:
+            break
         _, w = hopsy.sample(mcs, rngs, n_samples=n, thinning=1)
         w = np.asarray(w)                                   # original (hull) coordinates
         points = w[:, -1]
