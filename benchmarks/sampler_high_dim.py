@@ -124,7 +124,12 @@ def run_design(net: Path, model_opts: list[str], design: list[str], ess: float, 
             "reflections": walk.get("reflections_per_trajectory"), "local": (s.get("local_basis") or {})}
 
 
-def run_peers(net: Path, model_opts: list[str], seconds: float, seed: int, round_max_dim: int) -> list[dict]:
+#: peer name -> (label, runner key, extra keyword); ``--peers`` picks from them
+PEERS = ("hopsy", "hopsy-round", "hopsy-billiard", "mmcs-hopsy", "polytopewalk")
+
+
+def run_peers(net: Path, model_opts: list[str], seconds: float, seed: int, round_max_dim: int,
+              peers: tuple[str, ...] = PEERS) -> list[dict]:
     """hopsy CHR (plain; rounded up to ``round_max_dim``), hopsy billiard, MMCS on hopsy and polytopewalk Dikin
     on the same polytope and wall time."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -146,10 +151,11 @@ def run_peers(net: Path, model_opts: list[str], seconds: float, seed: int, round
     centre = chebyshev_center(model, reduced=poly)
     start, radius = centre.w, centre.radius_scaled
     rows = []
-    for label, fn, kw in (("hopsy", run_hopsy, {}), ("hopsy + round", run_hopsy, {"rounded": True}),
-                          ("hopsy billiard", run_hopsy, {"billiard_radius": radius}),
-                          ("MMCS on hopsy", run_hopsy_mmcs, {"radius": radius}),
-                          ("polytopewalk dikin", run_polytopewalk, {"walk": "dikin"})):
+    table = {"hopsy": ("hopsy", run_hopsy, {}), "hopsy-round": ("hopsy + round", run_hopsy, {"rounded": True}),
+             "hopsy-billiard": ("hopsy billiard", run_hopsy, {"billiard_radius": radius}),
+             "mmcs-hopsy": ("MMCS on hopsy", run_hopsy_mmcs, {"radius": radius}),
+             "polytopewalk": ("polytopewalk dikin", run_polytopewalk, {"walk": "dikin"})}
+    for label, fn, kw in (table[name] for name in peers):
         if kw.get("rounded") and poly.dim > round_max_dim:
             rows.append({"sampler": label, "note": f"skipped above dimension {round_max_dim}"})
             continue
@@ -168,6 +174,9 @@ def main() -> None:
     ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, from {', '.join(CASES)}")
     ap.add_argument("--designs", default="default", help=f"comma-separated, from {', '.join(DESIGNS)}")
     ap.add_argument("--no-peers", action="store_true", help="fneopt designs only")
+    ap.add_argument("--peers", default=",".join(PEERS),
+                    help=f"comma-separated, from {', '.join(PEERS)} (mmcs-hopsy: hopsy's billiard steps took 4-100 ms "
+                         "and its set-up a GLPK Chebyshev centre per phase here)")
     ap.add_argument("--round-max-dim", type=int, default=100, help="hopsy.round only up to this dimension")
     ap.add_argument("--peer-seconds", type=float, default=None,
                     help="peers' wall time when no fneopt design runs (--designs '')")
@@ -208,7 +217,8 @@ def main() -> None:
                 continue
             best = "default" if "default" in ok else (max(ok, key=lambda d: ok[d]["ess_per_s"]) if ok else None)
             seconds = max(ok[best]["wall"], args.peer_min_seconds) if ok else args.peer_seconds
-            for p in run_peers(net, model_opts, seconds, args.seed, args.round_max_dim):
+            for p in run_peers(net, model_opts, seconds, args.seed, args.round_max_dim,
+                               tuple(filter(None, args.peers.split(",")))):
                 if "note" in p and "min_ess" not in p:
                     print(f"{label:28s} {'':>5s} {p['sampler']:22s} {p['note']}", flush=True)
                     continue
