@@ -124,7 +124,7 @@ def run_design(net: Path, model_opts: list[str], design: list[str], ess: float, 
             "reflections": walk.get("reflections_per_trajectory"), "local": (s.get("local_basis") or {})}
 
 
-#: peer name -> (label, runner key, extra keyword); ``--peers`` picks from them
+#: the peers ``--peers`` picks from (all by default)
 PEERS = ("hopsy", "hopsy-round", "hopsy-billiard", "mmcs-hopsy", "polytopewalk")
 
 
