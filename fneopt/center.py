@@ -34,7 +34,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from fneopt.errors import ModelError, VerificationError, require_model
+from fneopt.errors import ModelError, SolverError, VerificationError, require_model
 from fneopt.model import ForceModel, Residuals
 from fneopt.polytope import ReducedPolytope, Target, reduce, solve_with_fallback, zero_force_contacts
 from fneopt.solve import ConicProblem, SolverOptions, Status
@@ -175,7 +175,16 @@ def chebyshev_center(target: Target, *, solver: str = "auto", options: SolverOpt
     scaled = column_scaled(problem, D, form.mu / t if K else form.mu)
     cost = np.zeros(n + 1 + K)
     cost[r_col] = -1.0
-    sol, backend_name = solve_with_fallback(scaled, cost, solver, options)  # INACCURATE: re-solved elsewhere
+    try:
+        sol, backend_name = solve_with_fallback(scaled, cost, solver, options)  # INACCURATE: re-solved elsewhere
+    except SolverError:
+        if t == 1.0:
+            raise
+        # the scaled LP can be the harder one (Clarabel: InsufficientProgress on a groove opening 1e-3 deg at
+        # mu = 1e-6, fn ~ 6e4 W): the unscaled one, whose answer the checks below hold to the same margin
+        t = 1.0
+        D = np.ones(n + 1 + K)
+        sol, backend_name = solve_with_fallback(problem, cost, solver, options)
     if sol.status is Status.UNBOUNDED:
         raise ModelError("the feasible set is unbounded within its affine hull: balls of any radius fit "
                          "(impose a stress or pressure, or bound the forces)")
