@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 from scipy import stats
+from test_local_basis import AGREE_SE, _moments_agree
 
 from fneopt.model import build_model
 from fneopt.network import Network
@@ -23,8 +24,6 @@ from fneopt.solve import ConicProblem
 SAMPLE_TOL = 1e-9
 #: KS tests: family-wise significance, split over the marginals tested (Bonferroni)
 KS_ALPHA = 0.01
-#: two samplers of the same set agree on a per-variable mean / standard deviation within this many standard errors
-AGREE_SE = 5.0
 #: variance of a Uniform(0, 1) marginal and the variance of its squared deviation, E(x - 1/2)^4 - (1/12)^2
 CUBE_VAR = 1.0 / 12.0
 CUBE_VAR_OF_SQ = 1.0 / 80.0 - 1.0 / 144.0
@@ -80,20 +79,6 @@ def test_a_trajectory_keeps_every_point_inside_and_rejects_past_its_reflection_c
     assert state.counts[:, 2].sum() > 0                          # rejected trajectories stay put
     x = poly.to_full(draws.reshape(-1, poly.dim))
     assert x.min() >= -SAMPLE_TOL and np.abs(x.sum(axis=1) - 1).max() < SAMPLE_TOL
-
-
-def _moments_agree(a, b) -> None:
-    """Per-variable means and standard deviations of two runs within AGREE_SE standard errors (ESS-based)."""
-    xa, xb = a.x, b.x
-    ea, eb = a.diagnostics.ess, b.diagnostics.ess
-    sa, sb = xa.std(axis=0), xb.std(axis=0)
-    live = (sa > 1e-9) & (sb > 1e-9) & np.isfinite(ea) & np.isfinite(eb)
-    se_mean = np.sqrt(sa ** 2 / ea + sb ** 2 / eb)
-    z_mean = np.abs(xa.mean(axis=0) - xb.mean(axis=0))[live] / se_mean[live]
-    se_sd = np.sqrt(sa ** 2 / (2 * ea) + sb ** 2 / (2 * eb))
-    z_sd = np.abs(sa - sb)[live] / se_sd[live]
-    assert z_mean.max() < AGREE_SE, f"means differ by {z_mean.max():.1f} standard errors"
-    assert z_sd.max() < AGREE_SE, f"standard deviations differ by {z_sd.max():.1f} standard errors"
 
 
 @pytest.mark.parametrize("mu", [None, 0.5], ids=["frictionless", "mu=0.5"])
