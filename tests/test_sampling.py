@@ -506,10 +506,13 @@ def test_ess_target_run_agrees_with_a_long_hopsy_run_within_4_standard_errors():
     poly = reduce(model)
     ours = quiet_sample(model, None, seed=13, ess=400, reduced=poly)
     assert ours.diagnostics.min_ess >= 400 and ours.diagnostics.max_rhat < 1.01
-    # hopsy's own hit-and-run in fneopt's Dikin-rounded coordinates z (w = c + T z; hopsy.round
-    # takes 40 s even here): an independent walk of the same uniform measure
+    # hopsy's own hit-and-run in Dikin-rounded coordinates z at the analytic centre (w = c + T z,
+    # T = chol(H^-1), lower; hopsy.round takes 40 s even here): an independent walk of the same
+    # uniform measure, along axes of its own (not the sampler's rounding)
+    from fneopt.sampling.rounding import dikin_rounding
+
     c = ours.center.w
-    T = ours.rounding.transform
+    T = dikin_rounding(poly, c).transform
     chains, rngs = hopsy.setup(hopsy.Problem(poly.G @ T, poly.h - poly.G @ c), 13, n_chains=4)
     _, z = hopsy.sample(chains, rngs, n_samples=10000, thinning=2 * poly.dim)
     ref_draws = poly.to_full(c + z @ T.T)

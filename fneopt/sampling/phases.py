@@ -37,6 +37,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
 from fneopt.polytope import ReducedPolytope
 from fneopt.sampling.billiard import BilliardState, BilliardWalk
@@ -202,9 +203,10 @@ def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: flo
 
 
 def dikin_transform(poly: ReducedPolytope, w: np.ndarray) -> np.ndarray | None:
-    """``chol(H^-1)`` of the barrier Hessian ``H`` at the interior point ``w``: the unit ball in the new
-    coordinates is the Dikin ellipsoid there, which lies inside the set. None where ``H`` is not
-    positive definite to working precision."""
+    """``T = L^-T`` with ``H = L L^T`` the barrier Hessian at the interior point ``w``: ``T T^T = H^-1``,
+    so the unit ball in the new coordinates is the Dikin ellipsoid there, which lies inside the set.
+    One triangular solve (forming ``H^-1`` and factoring it again squares the condition number).
+    None where ``H`` is not positive definite to working precision."""
     value, _, hess = _barrier(poly, np.asarray(w, dtype=float))
     if not np.isfinite(value):
         return None
@@ -213,8 +215,7 @@ def dikin_transform(poly: ReducedPolytope, w: np.ndarray) -> np.ndarray | None:
         L = np.linalg.cholesky(hess)                  # H = L L^T, so H^-1 = L^-T L^-1
     except np.linalg.LinAlgError:
         return None
-    inv = np.linalg.inv(L)                            # T T^T = H^-1 with T = L^-T (upper), made lower by QR
-    return np.linalg.cholesky(inv.T @ inv)
+    return np.ascontiguousarray(solve_triangular(L, np.eye(len(L)), lower=True).T)
 
 
 def friction_coordinates(poly: ReducedPolytope) -> tuple[ReducedPolytope, np.ndarray] | None:
