@@ -23,6 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
+from _eta_measures import TARGET_ESS, TARGET_RHAT
 from _eta_report import ok_rows
 
 #: a measure "tends to 0" at an end of the mu range when its value there is below this fraction of its peak
@@ -169,7 +170,8 @@ def _inputs(r: pd.DataFrame, bound_error: float) -> list[str]:
         reached = (f"; short at mu = {where}: min ESS {ess.min():.0f}-{ess.max():.0f}, dimension "
                    f"{int(short['sampler_dim'].min())}-{int(short['sampler_dim'].max())}; values from those chains are "
                    "estimates, eta_1_se gives the error of eta_1 from its own trace" if len(short) else "")
-        lines.append(f"{VERDICT[short.empty]}: chains reached ESS >= 200 and R-hat < 1.05 in every force variable in "
+        lines.append(f"{VERDICT[short.empty]}: chains reached bulk and folded ESS >= {TARGET_ESS:g} and R-hat < {TARGET_RHAT:g} "
+                     "in every force variable in "
                      f"every packing ({len(r) - len(short)} of {len(r)}{reached})")
     return lines
 

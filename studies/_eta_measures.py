@@ -13,10 +13,11 @@
   a tangential component with symmetric bounds has midrange ~0).
 - ``eta_1``, ``eta_2`` (uniform samples, :mod:`fneopt.sampling.statistics`):
   ``eta_1 = sqrt(sum_k Var f_k) / ||<F>||`` and ``eta_2 = <||F_a - F_b||> / ||<F>||`` over every
-  component of the load-bearing contacts, from chains (:func:`fneopt.sampling.sampler.sample`,
-  the local or dense walk that ``method='auto'`` picks) run until every variable has a bulk ESS of
-  at least ``ess`` and an R-hat below ``rhat``, or until ``time_limit`` seconds of sampling are
-  spent: the row says which criterion failed and what was reached (smallest ESS, largest R-hat),
+  component of the load-bearing contacts, from chains (:func:`fneopt.sampling.sampler.sample` with
+  its defaults: the walk ``method='auto'`` picks, rounded while it samples) run until every
+  variable has a bulk and a folded ESS of at least ``ess`` and a rank R-hat below ``rhat`` (each
+  run extended by the draws its measured ESS rate says are missing), or until ``time_limit``
+  seconds are spent: the row says which criterion failed and what was reached (smallest ESS, largest R-hat),
   and ``eta_1_se`` is the standard error of eta_1 from the ESS of its own trace (the sum of
   squared deviations), which mixes faster than the slowest single force.
 """
@@ -30,6 +31,8 @@ import numpy as np
 
 #: confidence level of the sampled eta_3 interval (that of :mod:`fneopt.sweep.sampled`)
 LEVEL = 0.95
+#: the chains' targets: bulk and folded ESS at least TARGET_ESS and rank R-hat below TARGET_RHAT in every force variable
+TARGET_ESS, TARGET_RHAT = 200.0, 1.01
 #: table rows with bounds (not pruned rattlers, not unbounded)
 BOUNDED = ("certified", "uncertified")
 
@@ -115,6 +118,7 @@ def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, time_lim
                            "sampler_min_ess": np.nan, "sampler_max_rhat": np.nan,
                            "eta_1_trace_ess": np.nan, "eta_1_trace_rhat": np.nan, "sampler_draws": 0,
                            "sampler_steps": 0, "sampler_dim": 0, "sampler_seconds": 0.0, "sampler_ok": False,
+                           "sampler_method": "", "sampler_ess_per_second": np.nan,
                            "sampler": ""}
     first_error = ""
     for solver in ("auto", "clarabel"):  # HiGHS can fail on the thin slabs of mu ~ 1e-3: then Clarabel
@@ -151,6 +155,7 @@ def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, time_lim
         "sampler_min_ess": diag.min_ess, "sampler_max_rhat": diag.max_rhat,
         "eta_1_trace_ess": float(t_ess[0]), "eta_1_trace_rhat": float(t_rhat[0]), "sampler_draws": int(len(fn)),
         "sampler_steps": int(res.steps) * res.n_chains, "sampler_dim": int(poly.dim), "sampler_seconds": res.seconds,
+        "sampler_method": res.method, "sampler_ess_per_second": diag.min_ess / res.seconds if res.seconds > 0 else np.nan,
         "sampler_ok": not failed,
         "sampler": ("ok" if not failed else f"time limit {time_limit:g} s spent: " + "; ".join(failed))
                    + (f" (hull and centre by clarabel after: {first_error})" if first_error else ""),

@@ -7,6 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from _eta_measures import TARGET_ESS, TARGET_RHAT
+
+#: what a hollow marker means
+SHORT = f"chains short of ESS {TARGET_ESS:g} / R-hat {TARGET_RHAT:g}"
 
 #: the three measures, with the normalisation written on the figure's axis
 MEASURES = {
@@ -89,7 +93,7 @@ def plot(summary: pd.DataFrame, runs: pd.DataFrame, path: Path, *, pressure: flo
             ax.set_xticks(ticks, ["0", "1e-3", "0.01", "0.1", "1", "10"])
             ax.set_xlabel("friction coefficient mu  (mu = 0 at the left edge)")
             ax.legend(fontsize=7)
-        ax_eta.set_ylabel("eta_3: / <f_n>;  eta_1, eta_2: / ||<F>||\n(hollow: chains short of ESS 200 / R-hat 1.05)",
+        ax_eta.set_ylabel(f"eta_3: / <f_n>;  eta_1, eta_2: / ||<F>||\n(hollow: {SHORT})",
                           fontsize=8)
         ax_eta.set_title(f"{dim}D, N = {sizes[dim]}: indeterminacy", fontsize=9)
         ax_z.set_ylabel("contact number z")
@@ -138,6 +142,6 @@ def plot_against_z(runs: pd.DataFrame, path: Path) -> None:
         ax.set_title(label, fontsize=8)
     axes[0].legend(fontsize=6, ncol=2)
     fig.suptitle("indeterminacy against distance from isostaticity: circles 2D, triangles 3D, black edge: "
-                 "pressure series, hollow: chains short of ESS 200 / R-hat 1.05", fontsize=9)
+                 f"pressure series, hollow: {SHORT}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=130)

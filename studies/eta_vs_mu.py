@@ -13,8 +13,9 @@ and measures how indeterminate the forces are (:mod:`_eta_measures`):
 - ``eta3_*_midrange``: the force-network literature's normalisation, per component (max - min) / ((max + min) / 2),
   averaged;
 - ``eta_1``, ``eta_2``: relative fluctuation of the force vector and mean distance between two
-  uniform samples, over ||<F>||, from chains run to ESS >= 200 and R-hat < 1.05 in every
-  force variable, within a time limit per packing (``sampler`` says which criterion failed and
+  uniform samples, over ||<F>||, from chains run to bulk and folded ESS >= 200 and rank R-hat
+  < 1.01 in every force variable (the time per packing follows from its measured ESS rate; a cap
+  stops a chain that cannot get there: ``sampler`` says which criterion failed and
   what was reached; ``eta_1_se`` is eta_1's standard error from its own trace);
 - ``z`` (load-bearing: rattlers pruned), ``z_iso`` (2d frictionless, d + 1 frictional),
   ``n_w`` (force variables - rank of the balance rows) against ``n_w_counting`` =
@@ -39,6 +40,7 @@ Usage::
 
     python studies/eta_vs_mu.py --out studies/results/eta_vs_mu     # full: 2D n = 1000, 3D n = 500
     python studies/eta_vs_mu.py --quick --out /tmp/eta_quick          # test size: about a minute
+    python studies/eta_vs_mu.py --chains-only ...                     # rerun the chains; keep packings and eta_3
     python studies/eta_vs_mu.py --no-series ...                       # the mu grid only
     python studies/eta_vs_mu.py --dims 2 --mu 0,0.1,1 --seeds 1 ...   # a part of the grid
 """
@@ -63,7 +65,7 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the study's own modules, beside this file
 
 from _eta_claims import claims  # noqa: E402
-from _eta_measures import eta3_from_bounds, sampler_measures  # noqa: E402
+from _eta_measures import TARGET_ESS, TARGET_RHAT, eta3_from_bounds, sampler_measures  # noqa: E402
 from _eta_packings import load_or_make, packing_key, packing_path  # noqa: E402
 from _eta_report import plot, plot_against_z, summarise, summarise_series  # noqa: E402
 
@@ -79,10 +81,12 @@ PRESSURE = (0.04, 0.1)
 SERIES_MU = (0.0, 10.0)
 SERIES_PRESSURES = ((0.04, 0.004, 0.0004), (0.1, 0.01))
 SERIES_SEEDS = (2, 1)
-#: sampler targets, and the seconds of sampling per packing (full, quick): what fits the study in
-#: 2 hours on 2 cores beside the bounds (chains that reach the targets stop earlier)
-ESS, RHAT = 200.0, 1.05
-CHAIN_SECONDS = (30.0, 5.0)
+#: sampler targets: bulk and folded ESS and rank R-hat over every force variable. A chain runs until it
+#: reaches them (the sampler extends each run by the draws its measured ESS rate says are missing), so
+#: the time per packing follows from that packing's rate; CHAIN_CAP (seconds, full and quick) only
+#: stops a chain that cannot get there, and its row then says so
+ESS, RHAT = TARGET_ESS, TARGET_RHAT
+CHAIN_CAP = (3600.0, 60.0)
 #: certified error of every bound, in units of <f>
 BOUND_ERROR = 1e-6
 #: a packing whose balanced stress has a trace below this fraction of the measured one is unjammed
@@ -90,8 +94,13 @@ UNJAMMED_STRESS = 1e-6
 
 
 # ============================================================================ one packing
-def run_packing(task: Mapping[str, Any], packings: str | Path) -> dict[str, Any]:
-    """Check, bound and sample one packing (made, or read from ``packings``); one CSV row."""
+def run_packing(task: Mapping[str, Any], packings: str | Path, bounds_from: Mapping[str, Any] | None = None
+                ) -> dict[str, Any]:
+    """Check, bound and sample one packing (made, or read from ``packings``); one CSV row.
+
+    ``bounds_from``: the row of an earlier run of the same packing and contact sample (other chain
+    targets): its check and eta_3 are kept and only the chains run (``--chains-only``).
+    """
     from fneopt.check import balanced_forces, balanced_stress, check_forces, measured_stress, recorded_components
     from fneopt.errors import ModelError
     from fneopt.model import build_model
@@ -111,8 +120,16 @@ def run_packing(task: Mapping[str, Any], packings: str | Path) -> dict[str, Any]
         raise ModelError(f"unjammed: no balanced force network carries its stress (trace "
                          f"{np.trace(stress):.3g} of the balanced fit vs {np.trace(measured):.3g} measured; "
                          f"balancing the recorded forces moves a component by {correction:.3g} <f_n>)")
-    check = check_forces(net, mu=model_mu, stress=stress)
     model = build_model(net, mu=model_mu, stress=stress)
+    if bounds_from is not None:
+        t2 = time.perf_counter()
+        sampled = sampler_measures(model, int(task["seed"]), ess=float(task["ess"]), rhat=float(task["rhat"]),
+                                   time_limit=float(task["chain_seconds"]))
+        kept = {k: v for k, v in bounds_from.items() if k not in sampled and k not in ("error", "traceback")}
+        sampling = time.perf_counter() - t2
+        return {**kept, **sampled, "bounds_from": bounds_from["key"], "sampling_seconds": sampling,
+                "seconds": float(kept["seconds"]) - float(kept["sampling_seconds"]) + sampling}
+    check = check_forces(net, mu=model_mu, stress=stress)
     space = force_space(model)
     mean_fn = check.mean_normal_force
     t2 = time.perf_counter()
@@ -133,7 +150,7 @@ def run_packing(task: Mapping[str, Any], packings: str | Path) -> dict[str, Any]
         "max_violation": check.max_violation, "balance_correction": correction,
         "ensemble_distance": check.ensemble_distance, "outside": outside,
         "sliding_contacts": check.sliding_contacts, "mean_fn": mean_fn,
-        **eta3, **sampled,
+        **eta3, **sampled, "bounds_from": "",
         "packing_stored": stored, "lammps_seconds": meta.get("lammps_seconds"), "setup_seconds": t2 - t1,
         "bounds_seconds": t3 - t2, "sampling_seconds": t4 - t3, "seconds": t4 - t0,
     }
@@ -156,32 +173,54 @@ def _outside(model: Any, net: Any, table: pd.DataFrame, recorded: tuple[np.ndarr
     return worst
 
 
-def run_task(task: Mapping[str, Any], packings: str) -> dict[str, Any]:
+def run_task(task: Mapping[str, Any], packings: str, tasks_dir: str | None = None) -> dict[str, Any]:
     """:func:`run_packing`, with a failed packing (LAMMPS not converging, a solver failure) stored as
     a row with its ``error`` instead of failing the scan: such failures are deterministic, so a
-    rerun would only repeat them."""
+    rerun would only repeat them. With ``tasks_dir`` (``--chains-only``), a packing that an earlier
+    run bounded (:func:`bounds_source`) keeps that run's eta_3 and runs only its chains."""
     try:
-        return {**run_packing(task, packings), "error": ""}
+        source = bounds_source(task, tasks_dir) if tasks_dir else None
+        return {**run_packing(task, packings, source), "error": ""}
     except Exception as exc:  # noqa: BLE001 - recorded in the row
         return {"error": f"{type(exc).__name__}: {exc}".splitlines()[0][:500],
                 "traceback": traceback.format_exc()[-2000:]}
 
 
+def bounds_source(task: Mapping[str, Any], tasks_dir: str | Path) -> dict[str, Any] | None:
+    """The result row (with its ``key``) of an earlier task on the same packing and contact sample
+    that finished without error, or None: eta_3 and the checks depend on those alone, not on the
+    chains' targets. The newest such file is taken."""
+    prefix = task["key"][:task["key"].index(f"-K{task['sample']}-") + len(f"-K{task['sample']}-")]
+    best: tuple[float, dict[str, Any]] | None = None
+    for path in Path(tasks_dir).glob(f"{prefix}*.json"):
+        record = json.loads(path.read_text(encoding="utf-8"))
+        if record["key"] == task["key"] or record["task"].get("quick") != task.get("quick"):
+            continue
+        result = record["result"]
+        if result.get("error") or result.get("eta3_status") is None:
+            continue
+        if best is None or path.stat().st_mtime > best[0]:
+            best = (path.stat().st_mtime, {**result, "key": record["key"]})
+    return None if best is None else best[1]
+
+
 # ============================================================================ scan
 def make_tasks(mus: Sequence[float], seeds: Sequence[int], dims: Sequence[int], *, quick: bool,
-               sizes: Mapping[int, int], pressure: float, series: bool = True) -> list[dict[str, Any]]:
+               sizes: Mapping[int, int], pressure: float, series: bool = True, ess: float = ESS
+               ) -> list[dict[str, Any]]:
     """One task per (dim, mu, seed) of the grid and per packing of the pressure series (2D, mu in
     :data:`SERIES_MU`, at pressures other than the grid's). The first seed over the whole grid, then
     the series, then the other seeds, each seed in order of mu: a run stopped early has covered
     every mu and both isostatic ends. Keys name every parameter, so a changed option is a new task."""
     q = 1 if quick else 0
-    seconds = CHAIN_SECONDS[q]
+    seconds = CHAIN_CAP[q]
 
     def task(dim: int, mu: float, seed: int, p: float, in_series: bool) -> dict[str, Any]:
         n, sample = int(sizes[dim]), SAMPLE[dim][q]
-        key = (f"{packing_key(dim, n, p, mu, seed)}-K{sample}-ess{ESS:g}-t{seconds:g}" + ("-q" if quick else ""))
+        key = (f"{packing_key(dim, n, p, mu, seed)}-K{sample}-ess{ess:g}-r{RHAT:g}-cap{seconds:g}"
+               + ("-q" if quick else ""))
         return {"key": key, "dim": dim, "n": n, "pressure": p, "mu": float(mu), "seed": int(seed), "quick": quick,
-                "sample": sample, "ess": ESS, "rhat": RHAT, "chain_seconds": seconds, "series": in_series}
+                "sample": sample, "ess": float(ess), "rhat": RHAT, "chain_seconds": seconds, "series": in_series}
 
     wanted = ({(mu, seed, p) for p in SERIES_PRESSURES[q] for seed in range(1, 1 + SERIES_SEEDS[q])
                for mu in SERIES_MU} if series and 2 in dims else set())
@@ -207,6 +246,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="leave out the pressure series at mu = 0 and 10 (2D; pressures 0.04, 0.004, 0.0004, 2 seeds)")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a local cluster)")
     p.add_argument("--workers", type=int, default=2, help="local Dask workers (one task each)")
+    p.add_argument("--ess", type=float, default=ESS,
+                   help=f"bulk and folded ESS the chains run to, in every force variable (default {ESS:g})")
+    p.add_argument("--chains-only", action="store_true",
+                   help="packings bounded by an earlier run (other chain targets, tasks/ of --out) keep their "
+                        "checks and eta_3; only their chains run")
     p.add_argument("--report-only", action="store_true",
                    help="write the CSVs, figure and claims from the tasks finished so far; run nothing")
     args = p.parse_args(argv)
@@ -217,19 +261,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.error(f"--dims/--mu: {exc}")
     if not set(dims) <= {2, 3} or any(not np.isfinite(m) or m < 0 for m in mus):
         p.error("--dims takes 2 and/or 3; --mu takes finite values >= 0")
+    if not (np.isfinite(args.ess) and args.ess >= 10):
+        p.error(f"--ess takes a finite number >= 10; got {args.ess:g}")
     q = 1 if args.quick else 0
     sizes = {2: args.n2 or SIZES[2][q], 3: args.n3 or SIZES[3][q]}
     seeds = range(1, 1 + (args.seeds or (1 if args.quick else 3)))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     tasks = make_tasks(mus, seeds, dims, quick=args.quick, sizes=sizes, pressure=PRESSURE[q],
-                       series=not args.no_series)
+                       series=not args.no_series, ess=args.ess)
     from fneopt.scan import finished, run_scan
 
     packings = out / "packings"
     # packings still to make first: a LAMMPS run (5-60 min) is the longest task, and started last it
     # leaves the other worker idle behind it (stable order otherwise)
     tasks.sort(key=lambda t: packing_path(packings, t).exists())
+    if args.chains_only:  # the widest ensembles first, so that no long chain starts last beside an idle worker
+        sources = {t["key"]: bounds_source(t, out / "tasks") for t in tasks}
+        tasks.sort(key=lambda t: -float((sources[t["key"]] or {}).get("sampler_dim") or 0.0))
     start = time.perf_counter()
     missing: list[str] = []
     resumed: set[str] = set()
@@ -243,7 +292,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         resumed = set(finished(tasks, out)[0].get("key", pd.Series(dtype=str)))
         signal.signal(signal.SIGTERM, signal.default_int_handler)  # a kill stops the run like Ctrl-C
         try:
-            runs = run_scan(tasks, functools.partial(run_task, packings=str(packings)), out, scheduler=args.scheduler,
+            work = functools.partial(run_task, packings=str(packings),
+                                     tasks_dir=str(out / "tasks") if args.chains_only else None)
+            runs = run_scan(tasks, work, out, scheduler=args.scheduler,
                             n_workers=args.workers, threads_per_worker=1, progress=True)
         except KeyboardInterrupt:  # stopped early: report what has finished, and say so in run.json
             interrupted = True

@@ -582,7 +582,7 @@ def test_eta_vs_mu_quick_study(tmp_path):
     # where the ensemble is one network, every measure is 0; elsewhere the chains met the targets
     single = runs["n_w"] == 0
     assert (runs.loc[single, ["eta_1", "eta_2"]] == 0).all().all()
-    assert (runs.loc[~single, "sampler_min_ess"] >= 200).all() and (runs.loc[~single, "sampler_max_rhat"] < 1.05).all()
+    assert (runs.loc[~single, "sampler_min_ess"] >= 200).all() and (runs.loc[~single, "sampler_max_rhat"] < 1.01).all()
     assert runs["sampler_ok"].all()
     claims = (tmp_path / "claims.txt").read_text()
     assert claims.count("## ") == 3 and "eta3_all (" in claims and "rigid-grain limit" in claims
@@ -604,3 +604,14 @@ def test_eta_vs_mu_quick_study(tmp_path):
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "packings").glob("*.json")} == packings
     history = json.loads((tmp_path / "run.json").read_text())["runs"]
     assert len(history) == 2 and history[1]["wall_seconds"] < history[0]["wall_seconds"]
+    # other chain targets with --chains-only: the packings and every eta_3 are kept, only the chains rerun
+    chains = subprocess.run(cmd + ["--chains-only", "--ess", "300"], capture_output=True, text=True, timeout=300)
+    assert chains.returncode == 0, chains.stderr[-2000:]
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "packings").glob("*.json")} == packings
+    rerun = pd.read_csv(tmp_path / "eta_vs_mu_runs.csv")
+    assert len(rerun) == len(runs) and rerun["bounds_from"].notna().all()
+    assert set(rerun["bounds_from"]) == {name[:-len(".json")] for name in stamps}
+    before = runs.set_index(["dim", "mu", "pressure"]).sort_index()
+    after = rerun.set_index(["dim", "mu", "pressure"]).sort_index()
+    np.testing.assert_array_equal(before["eta3_all"].to_numpy(), after["eta3_all"].to_numpy())
+    assert (after.loc[after["n_w"] > 0, "sampler_min_ess"] >= 300).all() and after["sampler_ok"].all()
