@@ -13,7 +13,8 @@ the set, so an effective sample costs a few trajectories rather than ~dim^2 chor
 reflection the row products ``G v`` are updated from the precomputed Gram matrix of the unit rows
 (``G G^T``: O(rows) per reflection, as volesti's accelerated billiard walk), and the slacks are
 recomputed from ``z`` at the start of every trajectory (O(rows x dim), one pass), so rounding
-errors never accumulate beyond one trajectory. The Gram matrix is (rows + 3 cones)^2 doubles:
+errors never accumulate beyond one trajectory. The Gram matrix is (rows + 3 cones)^2 doubles
+(its off-diagonal block stored both ways, for contiguous reads):
 :data:`GRAM_LIMIT_BYTES` bounds it.
 
 The compiled kernel is :func:`~fneopt.sampling.kernels.billiard_chain`; chains are split into
@@ -116,6 +117,7 @@ class BilliardWalk:
         self.y0 = np.ascontiguousarray(y0)
         self.GG = np.ascontiguousarray(self.Gz @ self.Gz.T)
         self.GC = np.ascontiguousarray(self.Gz @ self.Cz.T)
+        self.CG = np.ascontiguousarray(self.GC.T)
         self.CC = np.ascontiguousarray(self.Cz @ self.Cz.T)
         self._Tinv = np.linalg.inv(T)
 
@@ -157,7 +159,7 @@ class BilliardWalk:
             lengths = -self.length * np.log1p(-rng.random((C, block)))
 
             def walk(c: int, dirs=dirs, lengths=lengths) -> None:
-                _, rec[c] = billiard_chain(z[c], self.Gz, self.hz, self.GG, self.Cz, self.y0, self.GC, self.CC,
+                _, rec[c] = billiard_chain(z[c], self.Gz, self.hz, self.GG, self.Cz, self.y0, self.GC, self.CG, self.CC,
                                            float(self.poly.mu), lengths[c], dirs[c], self.max_reflections,
                                            record_every, out_z[c], rec[c], state.counts[c])
 

@@ -448,7 +448,7 @@ def _first_linear_hit(s, gv):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def billiard_chain(z, Gz, hz, GG, Cz, y0, GC, CC, mu, lengths, dirs, max_reflections, record_every, out,
+def billiard_chain(z, Gz, hz, GG, Cz, y0, GC, CG, CC, mu, lengths, dirs, max_reflections, record_every, out,
                    rec, counts):  # pragma: no cover - compiled
     """Billiard trajectories of one chain from ``z``, in place; returns ``(status, rec)``.
 
@@ -457,8 +457,10 @@ def billiard_chain(z, Gz, hz, GG, Cz, y0, GC, CC, mu, lengths, dirs, max_reflect
     ``v -= 2 (g . v) g``; cones ``|y_t| <= mu y_n`` about their surface normal). The row products
     ``gv = Gz v`` and ``cv = Cz v`` are updated at a reflection from the Gram blocks ``GG``,
     ``GC``, ``CC`` (O(rows) instead of O(rows x dim)), in the same pass as the slacks and the next
-    hitting time; slacks and products are recomputed from ``z`` at the start of every trajectory,
-    so rounding errors last one trajectory. A trajectory with more than ``max_reflections``
+    hitting time (``CG = GC^T`` stored as well: a cone's reflection reads rows of ``CG`` and ``CC``,
+    contiguous, where columns of ``GC`` and ``CC`` cost a cache miss per row: 3x per reflection on
+    3D packings); slacks and products are recomputed from ``z`` at the start of every trajectory, so
+    rounding errors last one trajectory. A trajectory with more than ``max_reflections``
     reflections is rejected: the chain stays where it was (the move and its reverse are rejected
     alike, so the uniform measure stays invariant).
 
@@ -499,8 +501,16 @@ def billiard_chain(z, Gz, hz, GG, Cz, y0, GC, CC, mu, lengths, dirs, max_reflect
                 kind = 1
                 hit = row
             for kk in range(K):
-                lo, hi = _one_cone(y[3 * kk], y[3 * kk + 1], y[3 * kk + 2], cv[3 * kk], cv[3 * kk + 1],
-                                   cv[3 * kk + 2], mu2, -math.inf, math.inf)
+                yn, y1, y2 = y[3 * kk], y[3 * kk + 1], y[3 * kk + 2]
+                e, b1, b2 = cv[3 * kk], cv[3 * kk + 1], cv[3 * kk + 2]
+                # f(t) = |y_t + t b|^2 - mu^2 (y_n + t e)^2 <= qc + 2 max(qb, 0) t + max(qa, 0) t^2: where
+                # that is < 0 up to t_hit the point stays inside the (upper) cone, no root to find
+                qa = b1 * b1 + b2 * b2 - mu2 * e * e
+                qb = y1 * b1 + y2 * b2 - mu2 * yn * e
+                qc = y1 * y1 + y2 * y2 - mu2 * yn * yn
+                if qc + t_hit * (2.0 * max(qb, 0.0) + t_hit * max(qa, 0.0)) < 0.0:
+                    continue
+                lo, hi = _one_cone(yn, y1, y2, e, b1, b2, mu2, -math.inf, math.inf)
                 if hi < t_hit:
                     t_hit = hi if hi > 0.0 else 0.0
                     kind = 2
@@ -563,16 +573,11 @@ def billiard_chain(z, Gz, hz, GG, Cz, y0, GC, CC, mu, lengths, dirs, max_reflect
                         acc += Cz[base + a, d] * mvec[a]
                     v[d] -= coef * acc
                 for r in range(r3):
-                    acc = 0.0
-                    for a in range(3):
-                        acc += CC[r, base + a] * mvec[a]
-                    cv[r] -= coef * acc
+                    cv[r] -= coef * (CC[base, r] * mvec[0] + CC[base + 1, r] * mvec[1] + CC[base + 2, r] * mvec[2])
                 qmax = 0.0
                 row = -1
                 for i in range(m):
-                    acc = 0.0
-                    for a in range(3):
-                        acc += GC[i, base + a] * mvec[a]
+                    acc = CG[base, i] * mvec[0] + CG[base + 1, i] * mvec[1] + CG[base + 2, i] * mvec[2]
                     si = s[i] - t_hit * gv[i]
                     si = si if si > 0.0 else 0.0
                     gi = gv[i] - coef * acc
