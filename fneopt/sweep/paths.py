@@ -40,6 +40,7 @@ import numpy as np
 from fneopt.errors import FneoptError, ModelError, SolverError
 from fneopt.model import ForceModel, Residuals
 from fneopt.solve import SolverOptions, Status, get_backend
+from fneopt.solve.scaled import open_session
 from fneopt.solve.verified import infeasible_error
 from fneopt.sweep.repair import Certifier
 
@@ -224,7 +225,12 @@ class ObjectiveSolver:
             backend = {"exact": "crossover"}.get(name, name)
             # the crossover starts from a Clarabel point: the formulation reaches that solve
             options = SolverOptions(tolerance=given, formulation=user.formulation, **limits)
-        self._sessions[path] = get_backend(backend).open(self.model, options)
+        # small friction: solved in ft / mu (fneopt.solve.scaled), answers certified here in the model's units.
+        # Not without a finite box (open networks): there a certificate needs reduced costs of the right sign to
+        # rounding, and the scaled solve's tangential ones are right only to its tolerance / mu (the groove at
+        # mu = 1e-8 came out uncertified scaled, certified as it is)
+        self._sessions[path] = open_session(get_backend(backend), self.model, options,
+                                            scale=self.certifier.box.finite)
         return self._sessions[path]
 
     def solve(self, c: np.ndarray, sense: str, *, start: int = 0, defer: bool = False) -> Answer:

@@ -20,6 +20,8 @@ import scipy.sparse.linalg as spla
 from fneopt.errors import ModelError
 from fneopt.model import ForceModel, Residuals
 from fneopt.solve.duality import EPS, _as_rows, section_radius, upper_bound, variable_box
+from fneopt.solve.rescale import unit_rows
+from fneopt.solve.scaled import friction_metric
 
 #: relative regularisation of the normal equations A A^T (the projection is refined to rounding)
 REGULARISATION = 1e-13
@@ -57,11 +59,17 @@ class InteriorPoint:
 
 
 class Projector:
-    """Orthogonal projection onto ``{A x = b, x[zero] = 0, G[rows] x = h[rows], x[at_zero] = 0}``, factorised once.
+    """Projection onto ``{A x = b, x[zero] = 0, G[rows] x = h[rows], x[at_zero] = 0}``, factorised once.
 
-    The normal matrix ``E E^T`` (E: the equality rows restricted to the non-zero columns) is
-    factorised by a sparse LU with a tiny regularisation; a few refinement steps bring the
-    residual to rounding, also for rank-deficient ``E`` (consistent right-hand sides).
+    Orthogonal in the metric ``||(x' - x) / D||`` with ``D`` the variables' natural scale
+    (:func:`fneopt.solve.scaled.friction_metric`: ``min(mu, 1)`` on the tangential forces): a
+    correction of the balance rows falls on the normal forces, not on tangential forces whose
+    Coulomb slab is ~``mu fn`` wide (at mu = 1e-6 the Euclidean projection of a Clarabel point moved
+    them past it, and the mix with the interior point then cost 0.05 <f> of a normal-force maximum).
+    The normal matrix ``E' E'^T`` (E': the equality rows restricted to the non-zero columns, times
+    ``D``, rows of unit norm: the same set) is factorised by a sparse LU with a tiny
+    regularisation; a few refinement steps bring the residual to rounding, also for rank-deficient
+    ``E`` (consistent right-hand sides).
     """
 
     def __init__(self, model: ForceModel, zero_columns: np.ndarray | None = None, rows: np.ndarray | None = None,
@@ -80,8 +88,8 @@ class Projector:
             parts.append(sp.csr_matrix((np.ones(at_zero.size), (np.arange(at_zero.size), at_zero)), shape=(at_zero.size, n)))
             rhs.append(np.zeros(at_zero.size))
         full = sp.vstack(parts, format="csr")
-        self.E = full[:, np.flatnonzero(keep)].tocsr()
-        self.b = np.concatenate(rhs)
+        self.D = friction_metric(model)[keep]
+        self.E, self.b = unit_rows(full[:, np.flatnonzero(keep)] @ sp.diags(self.D), np.concatenate(rhs))
         N = (self.E @ self.E.T).tocsc()
         scale = float(np.max(np.abs(N.diagonal()), initial=1.0))
         self._delta = REGULARISATION * scale
@@ -93,14 +101,14 @@ class Projector:
         X, single = _as_rows(x)
         out = X.copy()
         out[:, ~self.keep] = 0.0
-        sub = out[:, self.keep].T  # (n_keep, k)
+        sub = out[:, self.keep].T / self.D[:, None]  # (n_keep, k), in x / D
         target = np.linalg.norm(self.b) + 1.0
         for _ in range(rounds):
             res = self.b[:, None] - self.E @ sub
             if np.max(np.abs(res), initial=0.0) <= 4 * EPS * target:
                 break
             sub = sub + self.E.T @ self._lu.solve(res)
-        out[:, self.keep] = sub.T
+        out[:, self.keep] = (sub * self.D[:, None]).T
         return out[0] if single else out
 
 

@@ -358,15 +358,16 @@ def _chain_case(big: float, links: tuple[float, ...], mu: float | None):
 def _tri_tiny_mu(backend: str):
     """mu = 1e-8 on triangular(4): the frictionless bounds (0, L) up to O(mu), |ft| <= 1e-6.
 
-    The Coulomb rows leave a slack of mu fn ~ 1e-8, below the simplex's feasibility tolerance: a
-    vertex cannot be repaired into a certified network, so the vertex routes end on the tight
-    interior point and claim ``certified``, not ``exact``."""
+    The Coulomb rows leave a slack of mu fn ~ 1e-8, below the simplex's feasibility tolerance in the
+    model's variables. Solved in ft / mu (:mod:`fneopt.solve.scaled`) and repaired in that metric, the
+    vertices certify: ``exact`` on HiGHS (before, the vertex routes ended on the tight interior point
+    and claimed ``certified``)."""
     L = 4
     res = _bounds(build_model(triangular(L), mu=1e-8), backend)
     n, t = res.for_component("n"), res.for_component("t")
     err = max(float(np.max(np.abs(n["min"]))), float(np.max(np.abs(n["max"] - L))))
     tang = float(np.max(np.abs(t[["min", "max"]].to_numpy())))
-    status, good = _status_ok(res, "certified" if backend == "highs" else STATUS[backend])
+    status, good = _status_ok(res, STATUS[backend])
     ok = err <= TOL[backend] + 1e-6 and tang <= max(1e-6, TOL[backend]) and res.residuals.max <= RESIDUAL[backend]
     return f"fn error {err:.2g}, |ft| <= {tang:.2g}, {status}", ok and good, res.residuals.max
 
