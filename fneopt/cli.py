@@ -21,6 +21,7 @@ from fneopt.commands.common import (
     positive_float,
     positive_int,
     print_json,
+    wall_load_lines,
 )
 from fneopt.errors import FneoptError, InfeasibleError, ModelError, NetworkError, SolverError, VerificationError
 
@@ -65,6 +66,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     info = {"status": "ok", "n_solves": None, **fs.as_dict()}
     info["pruning"] = str(model.prune_report)
     info["model"] = model.summary()
+    info["wall_loads"] = model.imposed.get("wall_load_fit")
     if args.json:
         print_json(info, {"n_solves": "not counted", "residuals": "no force network is computed"})
     else:
@@ -75,6 +77,8 @@ def cmd_info(args: argparse.Namespace) -> int:
               f"z = {fs.z:.4f} (z_iso = {fs.z_iso:g})")
         print(f"  force space: N_w = {fs.n_w} (rank, {fs.n_w_method}), counting estimate {fs.n_w_counting:.1f}")
         print(f"  contacts that can only carry zero force: {len(fs.implicit_zero_contacts)}")
+        for line in wall_load_lines(model):
+            print(line)
     return 0
 
 

@@ -136,6 +136,9 @@ class ForceModel:
     Feasible set: ``A_eq x = b_eq``, ``G x <= h``, ``lb <= x <= ub`` and, for 3D friction with
     the exact cone, ``||x[soc_tangent[k]]|| <= mu x[soc_normal[k]]`` for every k. ``wall_loads``
     holds the imposed wall loads (name -> :class:`~fneopt.walls.WallLoad`, contacts resolved).
+    ``max_imbalance`` (soft ensemble, force units, one per grain of ``network``): each free grain's
+    balance rows are then rows of ``G x <= h``, ``|net force component| <= S_g`` and ``|torque| /
+    radius <= S_g`` (labels ``force balance grain ID x upper`` / ``lower``); ``None``: exact balance.
     """
 
     network: Network
@@ -160,6 +163,7 @@ class ForceModel:
     dropped_rows: tuple[str, ...]
     imposed: dict[str, Any] = field(default_factory=dict)
     wall_loads: dict[str, WallLoad] = field(default_factory=dict)
+    max_imbalance: np.ndarray | None = None
 
     # ---------------------------------------------------------------- layout
     @property
@@ -232,7 +236,9 @@ class ForceModel:
         total = net.load.copy()
         np.add.at(total, net.j, f)
         np.add.at(total, net.i, -f)
-        force_res = float(np.max(np.abs(total[free]), initial=0.0)) / self.force_scale
+        allowance = np.zeros(net.n_grains) if self.max_imbalance is None else self.max_imbalance
+        force_res = float(np.max(np.maximum(np.abs(total[free]) - allowance[free, None], 0.0),
+                                 initial=0.0)) / self.force_scale
         if self.wall_loads:
             wall, col = _wall_columns(net, self.wall_loads)
             on_wall = np.bincount(wall, weights=fn[col], minlength=len(self.wall_loads))
@@ -243,6 +249,7 @@ class ForceModel:
         if self.frictional:
             torque = self.grain_torques(f)
             per_grain = np.abs(torque[free]) / net.radius[free].reshape(-1, *([1] * (torque.ndim - 1)))
+            per_grain = np.maximum(per_grain - allowance[free].reshape(-1, *([1] * (torque.ndim - 1))), 0.0)
             torque_res = float(np.max(per_grain, initial=0.0)) / self.force_scale
 
         stress_res = 0.0
@@ -310,6 +317,7 @@ def build_model(
     prune: bool = True,
     force_scale: float | None = None,
     wall_loads: Mapping[str, Any] | None = None,
+    max_imbalance: Any = None,
 ) -> ForceModel:
     """Build the force polytope of ``network``.
 
@@ -343,6 +351,14 @@ def build_model(
         contacts with free grains, labelled ``wall load NAME`` (contacts pruned as rattlers drop
         out of it). Without stress, grain loads or ``force_scale`` the force scale is the mean
         wall load per wall contact.
+    max_imbalance
+        Soft ensemble: the largest net force (each component) and torque / radius every free grain
+        may carry, force units: a number, or one per grain (input order), each finite and >= 0.
+        Base friction of disks lying on a table (``mu_base m g``) is such an allowance. The force
+        and torque balance rows become pairs of inequality rows (the model stays an LP, or an SOCP
+        with 3D cones); rattlers are kept (a grain with one contact can carry up to its allowance);
+        rows of grains with a zero allowance stay equalities, so ``0`` gives the exact ensemble (without
+        rattler pruning: a rattler's contacts then carry zero). ``None``: exact balance.
 
     Raises
     ------
@@ -357,6 +373,8 @@ def build_model(
     mu_val = _check_mu(mu, network.dim)
     cone = cone or ConeApproximation()
     frictional = mu_val > 0
+    allowance = _check_allowance(max_imbalance, network)
+    prune = prune and allowance is None
     net, report = network.prune_rattlers(frictional=frictional) if prune else (network, PruneReport((), (), 0))
     target = _target_stress(net, pressure, stress)
     walls = check_wall_loads(network, wall_loads) if wall_loads is not None else {}
@@ -381,7 +399,7 @@ def build_model(
     rhs: list[np.ndarray] = []
     labels: list[str] = []
 
-    A_f, b_f, lab_f, dropped = _force_rows(net, tangents, n_t, force_scale)
+    A_f, b_f, lab_f, dropped = _force_rows(net, tangents, n_t, force_scale, soft=allowance is not None)
     rows.append(A_f)
     rhs.append(b_f)
     labels += lab_f
@@ -410,6 +428,9 @@ def build_model(
     lb[:m] = 0.0
     ub = np.full(n_vars, np.inf)
     G, h, ineq_labels, soc_n, soc_t = _friction_rows(net, mu_val, n_t, cone)
+    if allowance is not None:
+        A_eq, b_eq, labels, G, h, ineq_labels = _soften(net, A_eq, b_eq, labels, G, h, ineq_labels, allowance,
+                                                        force_scale)
 
     imposed: dict[str, Any] = {"mu": mu_val}
     if target is not None:
@@ -418,6 +439,8 @@ def build_model(
         imposed["total_load"] = net.load[~net.fixed].sum(axis=0).tolist()
     if walls:
         imposed["wall_loads"] = {name: w.total for name, w in walls.items()}
+    if allowance is not None:
+        imposed["max_imbalance"] = float(np.max(allowance, initial=0.0))
     if frictional and net.dim == 3:
         imposed["cone"] = cone.kind if cone.kind == "exact" else f"{cone.kind}-{cone.facets}"
 
@@ -444,7 +467,41 @@ def build_model(
         dropped_rows=tuple(dropped),
         imposed=imposed,
         wall_loads=walls,
+        max_imbalance=allowance,
     )
+
+
+def _check_allowance(value: Any, net: Network) -> np.ndarray | None:
+    """``max_imbalance`` as one allowance per grain (force units), or None."""
+    if value is None:
+        return None
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (net.n_grains,)).copy()
+    except (TypeError, ValueError):
+        raise ModelError(f"max_imbalance must be a number or one number per grain ({net.n_grains}), got "
+                         f"{np.shape(value)}") from None
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ModelError("max_imbalance must be finite and >= 0 (force units)")
+    return arr
+
+
+def _soften(net: Network, A_eq, b_eq, labels, G, h, ineq_labels, allowance: np.ndarray, force_scale: float):
+    """Move the force and torque balance rows into ``G x <= h`` as ``|row x - b| <= S_g / force_scale``.
+
+    Rows of grains with ``S_g = 0`` stay equalities (the same set, without a pair of rows of zero width).
+    """
+    index = {int(g): k for k, g in enumerate(net.grain_id)}
+    balance = [lab.startswith(("force balance grain ", "torque balance grain ")) for lab in labels]
+    width = np.array([allowance[index[int(lab.split()[3])]] if b else 0.0 for lab, b in zip(labels, balance)])
+    soft = np.array(balance, dtype=bool) & (width > 0)
+    s = width[soft] / force_scale
+    A_s, b_s = A_eq[soft], b_eq[soft]
+    soft_labels = [lab for lab, k in zip(labels, soft) if k]
+    G = sp.vstack([G, A_s, -A_s], format="csr")
+    h = np.concatenate([h, b_s + s, -b_s + s])
+    ineq_labels = list(ineq_labels) + [f"{lab} upper" for lab in soft_labels] + [f"{lab} lower" for lab in soft_labels]
+    keep = ~soft
+    return (A_eq[keep], b_eq[keep], [lab for lab, k in zip(labels, keep) if k], G, h, ineq_labels)
 
 
 def _check_mu(mu: float | None, dim: int) -> float:
@@ -497,8 +554,9 @@ def _force_scale(net: Network, target: np.ndarray | None, length_scale: float) -
     return float(np.mean(loads[loads > 0]))
 
 
-def _force_rows(net: Network, tangents: np.ndarray | None, n_t: int, force_scale: float):
-    """d rows per free grain: sum of received forces + load = 0; one grain per floating cluster dropped."""
+def _force_rows(net: Network, tangents: np.ndarray | None, n_t: int, force_scale: float, soft: bool = False):
+    """d rows per free grain: sum of received forces + load = 0; one grain per floating cluster dropped
+    (``soft``: kept, each grain's own allowance bounds its row)."""
     d, m, n = net.dim, net.n_contacts, net.n_grains
     free = ~net.fixed
     grain_row = np.full(n, -1)
@@ -519,7 +577,7 @@ def _force_rows(net: Network, tangents: np.ndarray | None, n_t: int, force_scale
     counts = net.contacts_per_grain()
     for c in range(n_comp):
         members = np.flatnonzero((comp == c) & free)
-        if members.size == 0 or anchored[c]:
+        if members.size == 0 or anchored[c] or (soft and members.size > 1):
             continue
         total = net.load[members].sum(axis=0)
         if members.size == 1 and counts[members[0]] == 0:

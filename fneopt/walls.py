@@ -244,7 +244,15 @@ def measured_wall_loads(network: Network, per: str = "side") -> dict[str, WallLo
 def virial_weights(model: Any, walls: list[int], outer_radius: float) -> np.ndarray:
     """Weights of a force model's equality rows whose combination is the virial of its box.
 
-    Weighting the force balance row of free grain g along axis a by ``(x_g - x_0)_a`` (``x_0`` the
+    The equality part of :func:`virial_rows` (all of it for a model with exact balance).
+    """
+    return virial_rows(model, walls, outer_radius)[0]
+
+
+def virial_rows(model: Any, walls: list[int], outer_radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Weights of a force model's rows whose combination bounds the virial of its box.
+
+    Weighting the force balance row of free grain g along axis a by ``v = (x_g - x_0)_a`` (``x_0`` the
     centroid of the free grains, lengths in the model's ``length_scale``) gives ``f_c . r_c`` for a
     contact between free grains (``n . r > 0``) and ``-f_c . (x_i - x_0)`` for a contact of free grain
     i with a wall, which can be negative. Adding ``v_w`` times the load row of wall w (rows
@@ -253,23 +261,43 @@ def virial_weights(model: Any, walls: list[int], outer_radius: float) -> np.ndar
     force in the Coulomb section (``outer_radius``: its largest ``|ft| / fn``). Whether every
     contact's weight is then positive (a variable box, :func:`fneopt.solve.duality.variable_box`)
     the caller checks on the combined row itself.
+
+    A soft ensemble (``model.max_imbalance``) has its balance rows as pairs ``row x <= b + s`` (label
+    ``... upper``) and ``-row x <= -b + s`` (``... lower``): weight ``v`` goes on the upper row when
+    ``v > 0`` and ``-v`` on the lower one otherwise, both >= 0, so the combination is the inequality
+    ``virial <= W + sum |v| s``: still a bound on every contact, larger by the grains' allowance.
+
+    Returns
+    -------
+    eq_weights, ineq_weights
+        One weight per row of ``A_eq`` and one (>= 0) per row of ``G``.
     """
     net = model.network
     m = model.n_contacts
     weights = np.zeros(model.A_eq.shape[0])
+    ineq = np.zeros(model.G.shape[0])
     index = {int(g): k for k, g in enumerate(net.grain_id)}
     free = ~net.fixed
     origin = net.position[free].mean(axis=0) if free.any() else np.zeros(net.dim)
+
+    def lever(parts: list[str]) -> float:
+        axis = "xyz".index(parts[4])
+        return (net.position[index[int(parts[3])], axis] - origin[axis]) / model.length_scale
+
     for k, label in enumerate(model.eq_labels):
         parts = label.split()
         if label.startswith("force balance grain ") and len(parts) == 5 and parts[4] in "xyz":
-            axis = "xyz".index(parts[4])
-            weights[k] = (net.position[index[int(parts[3])], axis] - origin[axis]) / model.length_scale
-    row = np.asarray(model.A_eq.T @ weights).ravel()
+            weights[k] = lever(parts)
+    for k, label in enumerate(getattr(model, "ineq_labels", ())):
+        parts = label.split()
+        if label.startswith("force balance grain ") and len(parts) == 6 and parts[4] in "xyz":
+            v = lever(parts)
+            ineq[k] = max(v, 0.0) if parts[5] == "upper" else max(-v, 0.0)
+    row = np.asarray(model.A_eq.T @ weights).ravel() + np.asarray(model.G.T @ ineq).ravel()
     tangential = row[m:].reshape(-1, m)
     weight = row[:m] - outer_radius * np.sqrt(np.sum(tangential ** 2, axis=0))
     for k in walls:
         contacts = model.A_eq[k].indices[model.A_eq[k].indices < m]
         if contacts.size:
             weights[k] = 1.0 + max(0.0, float(np.max(-weight[contacts])))
-    return weights
+    return weights, ineq

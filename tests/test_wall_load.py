@@ -304,10 +304,9 @@ def test_wall_load_refusals_are_one_line_exit_2(box, box_file, tmp_path, capsys)
     assert "--wall-load measured" in _refusal(capsys, ["bounds", str(box_file), "--stress", "measured"])
 
 
-@pytest.mark.parametrize("argv", [["check", "{net}", "--wall-load", "measured"],
+@pytest.mark.parametrize("argv", [["check", "{net}", "--wall-load", "sides"],
                                   ["bounds", "{net}", "--wall-load", "sides"]])
 def test_wall_load_is_parsed_strictly(box_file, capsys, argv):
-    # check does not build its model through --wall-load: it must not accept an option it would ignore
     with pytest.raises(SystemExit) as exc:
         main([a.format(net=box_file) for a in argv])
     assert exc.value.code == 2

@@ -22,6 +22,8 @@ from fneopt.commands.common import (
     positive_int,
     print_json,
     seconds_limit,
+    wall_load_lines,
+    wall_load_report,
 )
 from fneopt.errors import ModelError
 from fneopt.io.files import atomic_open
@@ -67,7 +69,8 @@ def cmd_bounds(args: argparse.Namespace) -> int:
             f"{result.uncertified} bounds wider than {result.error:g} <f> (widest {result.worst_width / result.mean_force:.3g} "
             f"<f>; box: {result.box})" if result.status == "uncertified" else "some bounds are infinite")
         print_json({**result.as_dict(), "message": message, "contacts": model.input_contacts,
-                    "load_bearing_contacts": model.n_contacts, "pruning": str(model.prune_report)})
+                    "load_bearing_contacts": model.n_contacts, "pruning": str(model.prune_report),
+                    "wall_loads": wall_load_report(model), "max_imbalance": model.imposed.get("max_imbalance")})
     else:
         _print_summary(net, model, result, args.out)
     return 0
@@ -121,6 +124,8 @@ def _print_summary(net, model, result, out) -> None:
     else:
         print(f"  {result.status.upper()}: {result.uncertified} bounds wider than {result.error:g} <f> (widest "
               f"{result.worst_width / f:.3g} <f>; box: {result.box}); worst residual {result.residuals.max:.2e}")
+    for line in wall_load_lines(model):
+        print(line)
     if out:
         print(f"  wrote {out}")
 

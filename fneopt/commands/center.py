@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import argparse
 
-from fneopt.commands.common import add_model_options, load, model_from_args, print_json, status_of
+from fneopt.commands.common import (
+    add_model_options,
+    load,
+    model_from_args,
+    print_json,
+    status_of,
+    wall_load_lines,
+    wall_load_report,
+)
 
 
 def cmd_center(args: argparse.Namespace) -> int:
@@ -15,7 +23,8 @@ def cmd_center(args: argparse.Namespace) -> int:
     c = chebyshev_center(model, solver=args.solver)
     out = {"status": status_of(c.radius), "n_solves": None, **c.as_dict(points=args.points), "contacts": model.input_contacts,
            "load_bearing_contacts": model.n_contacts, "pruning": str(model.prune_report),
-           "force_scale": model.force_scale}
+           "force_scale": model.force_scale, "wall_loads": wall_load_report(model),
+           "max_imbalance": model.imposed.get("max_imbalance")}
     if args.json:
         print_json(out, {"n_solves": "the reduction and the centre take a varying number of solves (not counted)"})
         return 0
@@ -27,6 +36,8 @@ def cmd_center(args: argparse.Namespace) -> int:
           f"{len(c.implicit_zero_contacts)} contacts that can only carry zero force")
     print(f"  centre: fn from {out['fn_min']:.6g} to {out['fn_max']:.6g}, mean {out['fn_mean']:.6g}; "
           f"worst residual {c.residuals.max:.1e}; {c.backend}, {c.seconds:.2f} s")
+    for line in wall_load_lines(model):
+        print(line)
     return 0
 
 

@@ -204,11 +204,21 @@ def stress_option(text: str | None, net: Network, mu: float | None = None, wall_
     return values
 
 
-def wall_load_option(text: str | None, net: Network) -> dict[str, Any] | None:
-    """--wall-load: ``measured`` (the total normal force on each wall side) or ``contacts`` (each wall contact).
+def wall_load_option(text: str | None, net: Network, mu: float | None = None, cone: Any = None,
+                     max_imbalance: Any = None) -> dict[str, Any] | None:
+    """--wall-load: ``measured`` (the total normal force on each wall side), ``contacts`` (each wall
+    contact) or ``balanced`` (the totals nearest to the measured ones that a balanced network carries).
 
     The loads are the recorded normal forces of the contacts between fixed and free grains
-    (:func:`fneopt.walls.measured_wall_loads`, ``per="side"`` or ``per="contact"``).
+    (:func:`fneopt.walls.measured_wall_loads`, ``per="side"`` or ``per="contact"``); ``balanced``
+    moves the per-side totals to the nearest ones some member of the ensemble at ``mu`` (with the
+    network's grain loads, e.g. gravity, and ``max_imbalance``) carries
+    (:func:`fneopt.check.balanced_wall_loads`). The one place the CLI decides wall loads.
+
+    Returns
+    -------
+    WallLoads or None
+        Wall name -> WallLoad, with the balanced fit's report as ``fit`` (None unless ``balanced``).
 
     Raises
     ------
@@ -227,7 +237,108 @@ def wall_load_option(text: str | None, net: Network) -> dict[str, Any] | None:
     if not _walled(net):
         raise ModelError(f"{option} needs fixed grains (walls) in contact with free grains; this network has "
                          f"{int(net.fixed.sum())} fixed grains and none touches a free grain")
-    return measured_wall_loads(net, per="side" if text == "measured" else "contact")
+    loads = measured_wall_loads(net, per="contact" if text == "contacts" else "side")
+    if text != "balanced":
+        return WallLoads(loads)
+    from fneopt.check import balanced_wall_loads
+
+    used, fit = balanced_wall_loads(net, loads, mu=mu, cone=cone, max_imbalance=max_imbalance)
+    return WallLoads(used, fit)
+
+
+class WallLoads(dict):
+    """Wall name -> WallLoad, with the report of a balanced fit (``fit``: fneopt.check.WallLoadFit or None)."""
+
+    def __init__(self, loads: dict[str, Any], fit: Any = None):
+        super().__init__(loads)
+        self.fit = fit
+
+
+def wall_load_report(model) -> dict[str, Any] | None:
+    """The balanced wall loads' report of a model built by :func:`model_from_args` (None otherwise)."""
+    return model.imposed.get("wall_load_fit")
+
+
+def wall_load_lines(model) -> list[str]:
+    """Text lines of :func:`wall_load_report` of a model (or of that report itself), for a command's summary."""
+    fit = model if isinstance(model, dict) else wall_load_report(model)
+    if fit is None:
+        return []
+    head = ("wall loads: the measured totals balance (used as measured)" if fit["exact"] else
+            "wall loads: the nearest totals a balanced network carries (weighted least squares)")
+    out = [f"  {head}"]
+    for k, measured in fit["measured"].items():
+        out.append(f"    {k:8s} measured {measured:.6g}, used {fit['used'][k]:.6g}, imbalance "
+                   f"{fit['imbalance'][k]:+.4g} ({fit['imbalance_percent'][k]:+.3g}% of the measured load)")
+    return out
+
+
+def gravity_option(args: argparse.Namespace, net: Network) -> Network:
+    """--gravity G (with --density, --thickness): ``net`` with every free grain's weight as its load.
+
+    Masses from the disks' areas (2D: density x pi r^2 x thickness) or the spheres' volumes, with
+    density and thickness from the options or the metadata (fneopt.inference.with_gravity).
+    """
+    gravity = getattr(args, "gravity", None)
+    if gravity is None:
+        if getattr(args, "density", None) is not None or getattr(args, "thickness", None) is not None:
+            raise ModelError("--density and --thickness set the grains' masses for --gravity (or --max-imbalance "
+                             "base:K); give one of them or drop them")
+        return net
+    if net.periodic:
+        raise ModelError("--gravity loads the grains of an open box whose fixed grains (walls) carry the weight; "
+                         "this network is periodic")
+    from fneopt.inference import with_gravity
+
+    return with_gravity(net, gravity, args.density, args.thickness)
+
+
+def _masses(args: argparse.Namespace, net: Network) -> np.ndarray:
+    meta = net.metadata if isinstance(net.metadata, dict) else {}
+    density = args.density if args.density is not None else meta.get("density")
+    thickness = args.thickness if args.thickness is not None else meta.get("thickness")
+    if density is None or (net.dim == 2 and thickness is None):
+        raise ModelError("--max-imbalance base:K needs the grains' masses: give --density"
+                         + (" and --thickness (2D disks)" if net.dim == 2 else ""))
+    r = net.radius
+    return float(density) * (np.pi * r ** 2 * float(thickness) if net.dim == 2 else 4.0 / 3.0 * np.pi * r ** 3)
+
+
+def max_imbalance_option(args: argparse.Namespace, net: Network) -> Any:
+    """--max-imbalance: ``S`` (force units), ``P%`` (of the mean recorded normal force) or ``base:K``.
+
+    ``base:K`` allows each grain ``K m_g`` with ``K = mu_base g`` (base friction of disks lying on a
+    table, ``m_g`` from --density and --thickness). Returns None (exact balance), a number, or one
+    allowance per grain (force units) for :func:`fneopt.model.build_model`.
+    """
+    text = getattr(args, "max_imbalance", None)
+    if text is None:
+        return None
+    raw = str(text).strip().lower()
+    if raw == "auto":
+        raise ModelError("--max-imbalance auto (the smallest allowance at which the recorded forces lie in the soft "
+                         "ensemble) is reported by fneopt check; give a number, a percentage of <fn> or base:K here")
+    if raw.startswith("base:"):
+        k = _allowance_number(raw[5:], text)
+        return k * _masses(args, net)
+    if raw.endswith("%"):
+        if net.recorded_force is None:
+            raise ModelError(f"--max-imbalance {text} is a percentage of the mean recorded normal force: this network "
+                             "records no forces (give force units)")
+        mean_fn = float(np.mean(np.abs(np.einsum("md,md->m", net.recorded_force, net.normal))))
+        return _allowance_number(raw[:-1], text) / 100.0 * mean_fn
+    return _allowance_number(raw, text)
+
+
+def _allowance_number(raw: str, text: str) -> float:
+    try:
+        value = float(raw)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value >= 0):
+        raise ModelError(f"--max-imbalance takes a number >= 0 (force units), a percentage of <fn> such as 10%, or "
+                         f"base:K (K = mu_base g, per unit mass); got {text!r}")
+    return value
 
 
 def _walled(net: Network) -> bool:
@@ -236,17 +347,24 @@ def _walled(net: Network) -> bool:
 
 
 def model_from_args(args: argparse.Namespace, net: Network):
-    """Build the ForceModel from --mu, --pressure / --stress, --wall-load and --cone."""
+    """Build the ForceModel from --mu, --pressure / --stress, --wall-load, --gravity, --max-imbalance and --cone."""
+    import dataclasses
+
     from fneopt.model import build_model
 
     cone = check_cone(getattr(args, "cone", None), net, args.mu)
-    walls = wall_load_option(getattr(args, "wall_load", None), net)
+    net = gravity_option(args, net)
+    allowance = max_imbalance_option(args, net)
+    walls = wall_load_option(getattr(args, "wall_load", None), net, args.mu, cone, allowance)
     if (walls is None and hasattr(args, "wall_load") and args.pressure is None and args.stress is None and not net.periodic
             and not np.any(net.load != 0) and net.recorded_force is not None and _walled(net)):
         raise ModelError("nothing is imposed on this box packing (no grain loads): give --wall-load measured (the "
                          "recorded total normal force on each wall) or --wall-load contacts (on each wall contact)")
-    return build_model(net, mu=args.mu, pressure=args.pressure, stress=stress_option(args.stress, net, args.mu), cone=cone,
-                       wall_loads=walls)
+    model = build_model(net, mu=args.mu, pressure=args.pressure, stress=stress_option(args.stress, net, args.mu),
+                        cone=cone, wall_loads=None if walls is None else dict(walls), max_imbalance=allowance)
+    if walls is not None and walls.fit is not None:
+        model = dataclasses.replace(model, imposed={**model.imposed, "wall_load_fit": walls.fit.as_dict()})
+    return model
 
 
 #: commands whose model is built by :func:`model_from_args`: only they take ``--wall-load``
@@ -269,9 +387,18 @@ def add_model_options(p: argparse.ArgumentParser, wall_load: bool | None = None)
                    help="impose the stress: xx,yy,xy (2D) or xx,yy,zz,xy,xz,yz (3D), 'measured' (of the recorded "
                         "forces) or 'balanced' (of their nearest balanced network at --mu)")
     if wall_load if wall_load is not None else p.prog.rpartition(" ")[2] in WALL_LOAD_COMMANDS:
-        p.add_argument("--wall-load", choices=("measured", "contacts"), default=None,
+        p.add_argument("--wall-load", choices=("measured", "contacts", "balanced"), default=None,
                        help="open box packings: impose the recorded normal force on the walls (fixed grains), "
-                            "'measured' as the total on each wall side, 'contacts' on each wall contact")
+                            "'measured' as the total on each wall side, 'contacts' on each wall contact, "
+                            "'balanced' the totals nearest to the measured ones that a balanced network carries")
+        p.add_argument("--max-imbalance", default=None, metavar="S",
+                       help="soft ensemble: each free grain's net force (each component) and torque / radius "
+                            "within S (force units, P%% of <fn>, or base:K for K m_g with K = mu_base g); 0: exact")
+    p.add_argument("--gravity", type=positive_float, default=None,
+                   help="weight of every free grain as its load, along -y (2D) / -z (3D): acceleration, in units with "
+                        "mass x gravity = force (masses from --density, --thickness or the metadata)")
+    p.add_argument("--density", type=positive_float, default=None, help="grain density for --gravity / base:K")
+    p.add_argument("--thickness", type=positive_float, default=None, help="2D disk thickness for --gravity / base:K")
     p.add_argument("--solver", type=solver_name, default="auto", help=f"one of {', '.join(SOLVER_NAMES)}")
     p.add_argument("--cone", type=parse_cone, default=None,
                    help="3D friction only: exact (default), inscribed-K or circumscribed-K (K >= 3 facets)")

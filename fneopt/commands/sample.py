@@ -40,6 +40,8 @@ from fneopt.commands.common import (
     positive_float,
     positive_int,
     print_json,
+    wall_load_lines,
+    wall_load_report,
 )
 from fneopt.errors import ModelError
 
@@ -116,7 +118,8 @@ def cmd_sample(args: argparse.Namespace) -> int:
         violations = summary.pop("max_violation")
         print_json({"status": "ok" if summary["mixed"] else "not_mixed", "message": "; ".join(mixing),
                     "n_solves": None, "samples": summary.pop("rows"), **summary, "residuals": violations,
-                    "max_residual": max(violations.values(), default=0.0)}, reasons)
+                    "max_residual": max(violations.values(), default=0.0), "wall_loads": wall_load_report(model),
+                    "max_imbalance": model.imposed.get("max_imbalance")}, reasons)
     else:
         print(f"{net.source}: {rows} samples of {m} load-bearing contacts ({result.n_chains} chains, "
               f"thin {result.thin}, dimension {result.poly.dim}) in {result.seconds:.2f} s")
@@ -128,6 +131,8 @@ def cmd_sample(args: argparse.Namespace) -> int:
             print(f"  ESS and R-hat not available (fewer than {MIN_DRAWS} draws per chain); wrote {args.out}")
         for text in mixing:
             print(f"  warning: {text}")
+        for line in wall_load_lines(model):
+            print(line)
     return 0
 
 

@@ -52,6 +52,9 @@ def cmd_yield(args: argparse.Namespace) -> int:
 
     if args.stress is not None:
         raise ModelError("yield imposes sigma = p (I + tau D): give --pressure (or nothing), not --stress")
+    if args.gravity is not None or args.density is not None or args.thickness is not None:
+        raise ModelError("yield imposes a stress on a periodic cell, and --gravity / --density / --thickness load the "
+                         "grains of an open box: the yield of a walled or vertical frame is not computed; drop them")
     net = load(args.network)
     model = build_shear_model(net, mu=args.mu, pressure=args.pressure, cone=check_cone(args.cone, net, args.mu))
     frame = _frame(args.frame, net.dim)

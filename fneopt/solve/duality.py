@@ -38,7 +38,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from fneopt.model import ForceModel
-from fneopt.walls import virial_weights
+from fneopt.walls import virial_rows
 
 EPS = float(np.finfo(float).eps)
 #: safety factor on the floating-point error estimate of reduced costs (open boundaries only)
@@ -154,8 +154,10 @@ def variable_box(model: ForceModel) -> VariableBox:
     diag = [k for k, lab in enumerate(model.eq_labels) if _is_diagonal_stress(lab)]
     inf = np.full(m, np.inf)
     walls = [k for k, lab in enumerate(model.eq_labels) if lab.startswith("wall load ")]
+    ineq = None  # soft ensembles: weights (>= 0) of the balance rows' inequality pairs
     if model.stress is None and walls:
-        weights, source = virial_weights(model, walls, section_radius(model)), "wall virial row"
+        weights, ineq = virial_rows(model, walls, section_radius(model))
+        source = "wall virial row" if not np.any(ineq) else "wall virial row with the grains' imbalance allowance"
     elif model.stress is None or not diag:
         why = ("none: open boundaries, loaded through grain loads; no equality row bounds the forces"
                if model.stress is None else "none: no diagonal stress row survived")
@@ -165,6 +167,9 @@ def variable_box(model: ForceModel) -> VariableBox:
         weights[diag] = 1.0
     row = np.asarray(model.A_eq.T @ weights).ravel()
     rhs = float(weights @ model.b_eq)
+    if ineq is not None and np.any(ineq):  # an inequality row: row x <= rhs still bounds every term
+        row = row + np.asarray(model.G.T @ ineq).ravel()
+        rhs += float(ineq @ model.h)
     a_t = row[m:].reshape(model.n_tangential, m) if model.n_tangential else np.zeros((0, m))
     eff = row[:m] - section_support(model, -a_t)
     bad = np.flatnonzero(~(eff > 0))
