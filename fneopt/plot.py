@@ -1,4 +1,5 @@
-"""Figures: the force network (FNE review Fig. 1 style) and the force distribution P(f).
+"""Figures: the force network (FNE review Fig. 1 style), the force distribution P(f) and per-contact
+intervals against measured forces.
 
 matplotlib is imported lazily (the ``plot`` extra) and figures are drawn on
 :class:`matplotlib.figure.Figure` objects with the Agg canvas, never through ``pyplot``, so the
@@ -158,6 +159,65 @@ def plot_force_distribution(
     ax.set_ylabel("P(f)")
     if any(series):
         ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return ax.figure
+
+
+def plot_intervals(
+    table: Any,
+    measured: Mapping[int, float] | None = None,
+    *,
+    component: str = "n",
+    ax: Any = None,
+    title: str | None = None,
+    label: str = "ensemble interval",
+) -> Any:
+    """Per-contact intervals ``[min, max]`` of one force component against the measured values.
+
+    Contacts are sorted by their measured value (by the interval's midpoint without one); each
+    interval is a vertical bar, each measured value a dot, red where it lies outside its interval.
+
+    Parameters
+    ----------
+    table
+        A bounds table (``fneopt bounds --out`` read back, or ``BoundsResult.table``): columns
+        ``contact``, ``component``, ``min``, ``max`` (or a (contact, component) index), force units.
+    measured
+        Contact id -> measured value of ``component`` (force units), or None.
+    component
+        ``n`` (normal, compression positive), ``t``, ``t1``, ``t2``.
+    ax, title, label
+        Axes to draw into (default a new figure), its title, the intervals' legend label.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    t = table.reset_index() if "contact" not in getattr(table, "columns", ()) else table
+    rows = t[(t["component"] == component) & np.isfinite(t["min"]) & np.isfinite(t["max"])]
+    if rows.empty:
+        raise ModelError(f"no finite intervals of component {component!r} to plot")
+    contacts = rows["contact"].to_numpy(dtype=np.int64)
+    lo, hi = rows["min"].to_numpy(dtype=float), rows["max"].to_numpy(dtype=float)
+    values = None if measured is None else np.array([measured.get(int(c), np.nan) for c in contacts], dtype=float)
+    key = 0.5 * (lo + hi) if values is None else np.where(np.isfinite(values), values, 0.5 * (lo + hi))
+    order = np.argsort(key, kind="stable")
+    x = np.arange(order.size)
+    if ax is None:
+        fig = _figure((7.0, 4.0))
+        ax = fig.add_subplot(1, 1, 1)
+    ax.vlines(x, lo[order], hi[order], color="0.6", lw=0.8, label=label)
+    if values is not None:
+        v = values[order]
+        inside = (v >= lo[order]) & (v <= hi[order])
+        ax.plot(x[inside], v[inside], ".", ms=2.5, color="C0", label=f"measured, inside ({int(inside.sum())})")
+        out = np.isfinite(v) & ~inside
+        if out.any():
+            ax.plot(x[out], v[out], ".", ms=3, color="C3", label=f"measured, outside ({int(out.sum())})")
+        ax.legend(fontsize=8, loc="upper left")
+    ax.set_xlabel("contacts, sorted by the measured force" if values is not None else "contacts")
+    ax.set_ylabel({"n": "normal force fn"}.get(component, f"tangential force f{component}"))
     if title:
         ax.set_title(title, fontsize=9)
     return ax.figure

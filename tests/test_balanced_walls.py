@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from photoelastic_files import box_packing, write_multiframe
 
-from fneopt.check import balanced_wall_loads, smallest_imbalance
 from fneopt.cli import main
 from fneopt.errors import InfeasibleError
+from fneopt.frames import balanced_wall_loads, smallest_imbalance
 from fneopt.io import save_network
 from fneopt.io.photoelastic import read_photoelastic
 from fneopt.model import build_model
@@ -257,3 +257,18 @@ def test_cli_soft_ensemble_and_auto(frictional, tmp_path, capsys):
         assert len(err.strip().splitlines()) == 1 and "--max-imbalance" in err
     assert main(["bounds", str(path), "--mu", "0.5", "--wall-load", "measured", "--max-imbalance", "auto"]) == 2
     assert "fneopt check" in capsys.readouterr().err
+
+
+def test_interval_plot_marks_measured_forces_outside_their_intervals(tmp_path):
+    pytest.importorskip("matplotlib")
+    import pandas as pd
+
+    from fneopt.plot import plot_intervals, save_figure
+
+    table = pd.DataFrame({"contact": [0, 1, 2, 0], "component": ["n", "n", "n", "t"], "min": [0.0, 1.0, 0.5, -1.0],
+                          "max": [2.0, 3.0, 0.6, 1.0]})
+    fig = plot_intervals(table, {0: 1.0, 1: 4.0, 2: 0.55})
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert labels == ["ensemble interval", "measured, inside (2)", "measured, outside (1)"]
+    save_figure(fig, tmp_path / "intervals.png")
+    assert (tmp_path / "intervals.png").stat().st_size > 0

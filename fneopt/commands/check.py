@@ -7,7 +7,7 @@ network at ``--mu`` (near-isostatic packings). The figures are relative to the m
 recorded forces to the nearest member of the ensemble (``--no-distance`` skips that solve).
 ``--wall-load``, ``--gravity`` and ``--max-imbalance S`` check against the model they build (as
 for bounds); ``--max-imbalance auto`` reports the smallest allowance at which every recorded
-component lies within its soft-ensemble interval (:func:`fneopt.check.smallest_imbalance`).
+component lies within its soft-ensemble interval (:func:`fneopt.frames.smallest_imbalance`).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def cmd_check(args: argparse.Namespace) -> int:
            "max_imbalance": allowance if allowance is None or isinstance(allowance, float) else float(max(allowance))}
     smallest = None
     if auto:
-        from fneopt.check import smallest_imbalance
+        from fneopt.frames import smallest_imbalance
 
         smallest = smallest_imbalance(net, mu=args.mu, wall_loads=loads, cone=cone)
         out["smallest_imbalance"] = smallest.as_dict()

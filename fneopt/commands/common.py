@@ -213,7 +213,7 @@ def wall_load_option(text: str | None, net: Network, mu: float | None = None, co
     (:func:`fneopt.walls.measured_wall_loads`, ``per="side"`` or ``per="contact"``); ``balanced``
     moves the per-side totals to the nearest ones some member of the ensemble at ``mu`` (with the
     network's grain loads, e.g. gravity, and ``max_imbalance``) carries
-    (:func:`fneopt.check.balanced_wall_loads`). The one place the CLI decides wall loads.
+    (:func:`fneopt.frames.balanced_wall_loads`). The one place the CLI decides wall loads.
 
     Returns
     -------
@@ -240,14 +240,14 @@ def wall_load_option(text: str | None, net: Network, mu: float | None = None, co
     loads = measured_wall_loads(net, per="contact" if text == "contacts" else "side")
     if text != "balanced":
         return WallLoads(loads)
-    from fneopt.check import balanced_wall_loads
+    from fneopt.frames import balanced_wall_loads
 
     used, fit = balanced_wall_loads(net, loads, mu=mu, cone=cone, max_imbalance=max_imbalance)
     return WallLoads(used, fit)
 
 
 class WallLoads(dict):
-    """Wall name -> WallLoad, with the report of a balanced fit (``fit``: fneopt.check.WallLoadFit or None)."""
+    """Wall name -> WallLoad, with the report of a balanced fit (``fit``: fneopt.frames.WallLoadFit or None)."""
 
     def __init__(self, loads: dict[str, Any], fit: Any = None):
         super().__init__(loads)
