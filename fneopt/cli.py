@@ -2,13 +2,17 @@
 
 Every command that builds a model takes ``--mu``, ``--pressure`` or ``--stress`` and ``--solver``.
 Errors print one line ``fneopt: error: ...`` on stderr and exit with status 2 (bad input or
-options), 3 (infeasible) or 4 (solver or verification failure); never a traceback.
+options), 3 (infeasible) or 4 (solver or verification failure); never a traceback. Output into a
+pipe that closed early (``fneopt bounds ... | head -1``) ends quietly with status 141 (128 + SIGPIPE,
+what a shell reports for a command killed by it), as Python's own tools do.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -30,6 +34,8 @@ COMMAND_MODULES: tuple[str, ...] = ("bounds", "import_", "check", "yield_", "cen
                                     "infer")
 
 EXIT_INPUT, EXIT_INFEASIBLE, EXIT_SOLVER = 2, 3, 4
+#: stdout was a pipe whose reader left: 128 + SIGPIPE, no message
+EXIT_PIPE = 128 + int(getattr(signal, "SIGPIPE", 13))
 
 
 # ---------------------------------------------------------------------------- commands
@@ -157,7 +163,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
+        sys.stdout.flush()  # a reader that left shows here, not as an error at exit
+        return code
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_PIPE
     except (NetworkError, ModelError) as exc:
         _error(exc)
         return EXIT_INPUT
@@ -176,6 +187,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _error("interrupted")
         return 130
+
+
+def _silence_stdout() -> None:
+    """Point stdout at the null device, so that the interpreter's last flush of a closed pipe stays quiet
+    (the recipe of Python's documentation on SIGPIPE)."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    except (AttributeError, OSError, ValueError):  # no file descriptor (a replaced stdout): replace it
+        sys.stdout = os.fdopen(devnull, "w")
+        return
+    os.close(devnull)
 
 
 def _error(exc: object) -> None:

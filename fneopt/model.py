@@ -99,10 +99,12 @@ class Residuals:
     nonnegativity
         max(0, -min fn) / force scale.
     coulomb
-        max(0, max(|ft| - mu fn)) / (force scale * max(1, mu)), against the constraint the model
-        imposes (the pyramid where one is used). Dividing by ``max(1, mu)`` makes it (within a
-        factor sqrt 2) the distance of (fn, ft) to the Coulomb cone: for mu >> 1 a rounding error
-        in fn would otherwise be multiplied by mu (mu = 1e6 gave 0.02 on a vertex exact to 1e-14).
+        max(0, max(|ft| - mu fn)) / (mu x force scale), against the constraint the model imposes
+        (the pyramid where one is used): relative to the width of the Coulomb slab, ~mu fn, for any
+        mu and in any units. A bare force-scale denominator passed a network at mu = 1e-8 whose
+        tangential forces broke the bound by 100 times its width; ``max(1, mu)`` alone kept mu >> 1
+        honest (a rounding error in fn, multiplied by mu: mu = 1e6 gave 0.02 on a vertex exact to
+        1e-14), and mu does both.
     cone
         The same against the exact Coulomb cone (differs from ``coulomb`` with pyramids).
     """
@@ -263,12 +265,16 @@ class ForceModel:
         coulomb = cone = 0.0
         if self.frictional:
             tnorm = np.linalg.norm(ft, axis=1)
-            cone = max(0.0, float(np.max(tnorm - self.mu * fn, initial=0.0))) / (self.force_scale * coulomb_row_scale(self.mu))
+            # relative to mu <f>, the Coulomb slab's own scale (not to <f>: at mu = 1e-8 that is no check at all)
+            cone = max(0.0, float(np.max(tnorm - self.mu * fn, initial=0.0))) / (self.force_scale * self.mu)
             if self.cone.kind == "exact" or d == 2:
                 coulomb = cone
             else:
-                viol = self.G @ np.asarray(x) - self.h
-                coulomb = max(0.0, float(np.max(viol, initial=0.0)))
+                # pyramid rows (a . ft - mu fn) / max(1, mu) <= 0 in scaled units: their slab is min(mu, 1) wide;
+                # the first facets x contacts rows of G (a soft ensemble's balance rows follow them)
+                k = self.cone.facets * self.n_contacts
+                viol = self.G[:k] @ np.asarray(x) - self.h[:k]
+                coulomb = max(0.0, float(np.max(viol, initial=0.0))) / min(self.mu, 1.0)
         return Residuals(force_res, torque_res, stress_res, nonneg, coulomb, cone)
 
     def grain_torques(self, f: np.ndarray) -> np.ndarray:
@@ -420,7 +426,7 @@ def build_model(
         labels += lab_w
     A_eq = sp.vstack(rows, format="csr") if rows else sp.csr_matrix((0, m * (1 + n_t)))
     b_eq = np.concatenate(rhs) if rhs else np.zeros(0)
-    A_eq, b_eq, labels, zero_dropped = _drop_zero_rows(A_eq, b_eq, labels, net)
+    A_eq, b_eq, labels, zero_dropped, unreachable = _drop_zero_rows(A_eq, b_eq, labels, net, force_scale, length_scale)
     dropped += zero_dropped
 
     n_vars = m * (1 + n_t)
@@ -443,6 +449,8 @@ def build_model(
         imposed["max_imbalance"] = float(np.max(allowance, initial=0.0))
     if frictional and net.dim == 3:
         imposed["cone"] = cone.kind if cone.kind == "exact" else f"{cone.kind}-{cone.facets}"
+    if unreachable:  # the one message of an empty set (fneopt.solve.verified), the rows' loads in the input's units
+        raise InfeasibleError(imposed_description(imposed, mu_val), tuple(unreachable))
 
     return ForceModel(
         network=net,
@@ -681,16 +689,48 @@ def _wall_rows(net: Network, walls: dict[str, WallLoad], n_t: int, force_scale: 
     return A, b, [f"wall load {name}" for name in walls]
 
 
-def _drop_zero_rows(A, b, labels, net):
+def _drop_zero_rows(A, b, labels, net, force_scale: float, length_scale: float):
+    """Rows without any contact: dropped where their right-hand side is 0, else named as unreachable.
+
+    Returns the kept rows, the dropped labels and, per unreachable row, its label with the load it asks
+    for in the input's units (a wall load whose contacts were all pruned as rattlers: ``wall load left
+    (21.8 in the input's force units, but no load-bearing contact reaches it)``).
+    """
     norms = np.sqrt(np.asarray(A.multiply(A).sum(axis=1)).ravel())
     zero = norms == 0
-    dropped = []
+    dropped, unreachable = [], []
     for r in np.flatnonzero(zero):
         if abs(b[r]) > 1e-12 * max(1.0, float(np.max(np.abs(b), initial=0.0))):
-            raise InfeasibleError(f"{labels[r]} must be {b[r]:.6g} (scaled) but no contact contributes to it")
+            if labels[r].startswith("stress"):
+                value, units = b[r] * force_scale * length_scale / net.volume, "stress"
+            elif labels[r].startswith("torque"):
+                value, units = b[r] * force_scale * length_scale, "torque"
+            else:
+                value, units = abs(b[r]) * force_scale, "force"
+            unreachable.append(f"{labels[r]} ({value:.6g} in the input's {units} units, but no load-bearing contact "
+                               "reaches it)")
+            continue
         dropped.append(f"{labels[r]} (no contact contributes)")
     keep = ~zero
-    return A[keep], b[keep], [lab for lab, k in zip(labels, keep) if k], dropped
+    return A[keep], b[keep], [lab for lab, k in zip(labels, keep) if k], dropped, unreachable
+
+
+def imposed_description(imposed: dict[str, Any], mu: float | None) -> str:
+    """What a model imposes, in the input's units: ``no force network balances wall loads {...}, mu = 0.4``.
+
+    The message of every empty set (:func:`fneopt.solve.verified.describe_imposed`); ``mu`` None for a
+    plain problem (no friction named).
+    """
+    parts = []
+    if "stress" in imposed:
+        parts.append(f"stress {np.round(np.asarray(imposed['stress']), 12).tolist()}")
+    if "total_load" in imposed:
+        parts.append(f"grain loads (net {np.round(np.asarray(imposed['total_load']), 12).tolist()})")
+    if "wall_loads" in imposed:
+        parts.append(f"wall loads {imposed['wall_loads']}")
+    if mu is not None:
+        parts.append(f"mu = {mu:g}" if mu > 0 else "frictionless")
+    return "no force network balances " + ", ".join(parts) if parts else "the constraints have no common point"
 
 
 def coulomb_row_scale(mu: float) -> float:

@@ -161,7 +161,10 @@ def test_clarabel_split_formulation_gives_the_standard_optimum_and_certificate(m
         best = -get_backend("highs").open(model).minimize(c).objective
         for form in ("standard", "split"):
             out = get_backend("clarabel").open(model, SolverOptions(tolerance=1e-10, formulation=form)).minimize(c)
-            assert out.status is Status.OPTIMAL and model.verify(out.x).max < 1e-8
+            res = model.verify(out.x)
+            # the Coulomb residual is relative to mu <f> (the slab's width): the solver's feasibility tolerance
+            # on those rows reads tolerance / mu there (mu = 1e-3, standard: 4.7e-8)
+            assert out.status is Status.OPTIMAL and res.max < max(1e-8, 1e-10 / min(mu, 1.0))
             assert -out.objective == pytest.approx(best, abs=1e-7 * max(1.0, abs(best)))
             bound = upper_bound(model, -c, out.dual_eq, out.dual_ineq)
             assert best - 1e-12 <= bound <= best + 1e-6

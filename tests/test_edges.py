@@ -9,6 +9,7 @@ touch.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import os
@@ -18,6 +19,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from photoelastic_files import write_multiframe
 from test_wall_load import _chains
@@ -35,6 +37,8 @@ from fneopt.space import force_space
 
 #: relative slack allowed on |ft| <= mu fn at the centre (the centre is a ball of radius ~mu fn inside)
 COULOMB_RTOL = 1e-6
+#: contacts whose bounds the slow N = 200 test certifies (the whole sweep takes minutes per mu)
+BOUNDS_CONTACTS = 20
 
 
 # ------------------------------------------------------------------------------------------ tiny friction
@@ -105,6 +109,64 @@ def test_jammed_200_centre_info_dimension_at_tiny_mu(tmp_path, capsys, mu):
     assert out["fn_min"] > 0
     fn, ft = np.array(out["fn"]), np.array(out["ft"]).ravel()
     assert np.all(np.abs(ft) <= mu * fn * (1 + COULOMB_RTOL))
+    # bounds of the first contacts, certified (at mu = 1e-6 the whole sweep had left 429 bounds up to 0.107 <f>
+    # wide), and the centre inside each certified interval
+    ids = [int(c) for c in model.network.contact_id[:BOUNDS_CONTACTS]]
+    table = tmp_path / "bounds.csv"
+    assert main(["bounds", str(path), "--mu", str(mu), "--pressure", "1e-2", "--contacts", ",".join(map(str, ids)),
+                 "--workers", "1", "--out", str(table), "--json"]) == 0
+    b = json.loads(capsys.readouterr().out)
+    assert b["status"] == "certified" and b["uncertified"] == 0 and b["worst_width_over_f"] <= b["error"]
+    rows = pd.read_csv(table).set_index(["contact", "component"])
+    centre_fn = dict(zip(load_network(path).contact_id.tolist(), fn))  # fn per input contact, input order
+    slack = b["error"] * b["mean_force"]
+    for cid in ids:
+        lo, hi = rows.loc[(cid, "n"), "min_lower"], rows.loc[(cid, "n"), "max_upper"]
+        assert lo - slack <= centre_fn[cid] <= hi + slack
+    # sample: the same dimension, every draw balanced and inside the Coulomb cone
+    samples = tmp_path / "s.npz"
+    assert main(["sample", str(path), "--mu", str(mu), "--pressure", "1e-2", "--n", "40", "--seed", "1",
+                 "--no-progress", "--out", str(samples), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["dimension"] == expected and s["max_residual"] < 1e-9
+    draws = np.load(samples)
+    assert np.all(draws["fn"] >= 0) and np.all(np.abs(draws["ft"][..., 0]) <= mu * draws["fn"] * (1 + COULOMB_RTOL))
+
+
+def _rescaled_copy(path: Path, out: Path, length: float) -> Path:
+    """The network file of ``path`` with every length (positions, radii, cell, branches, lever arms) times
+    ``length``: mm for m."""
+    doc = json.loads(path.read_text())
+    doc["grains"]["position"] = (np.array(doc["grains"]["position"]) * length).tolist()
+    doc["grains"]["radius"] = (np.array(doc["grains"]["radius"]) * length).tolist()
+    doc["box"] = (np.array(doc["box"]) * length).tolist()
+    for key in ("branch", "arm_i", "arm_j"):
+        if key in doc["contacts"]:
+            doc["contacts"][key] = (np.array(doc["contacts"][key]) * length).tolist()
+    doc["contacts"].pop("force", None)  # recorded forces would need force units too: not used here
+    out.write_text(json.dumps(doc))
+    return out
+
+
+@pytest.mark.parametrize("mu", [1e-8, 1e-4, 0.5])
+def test_coulomb_residual_is_relative_to_mu_fn_in_any_units(jammed60, tmp_path, mu):
+    # issue 33: verify divided a Coulomb violation by <f> alone: at mu = 1e-8 a tangential force 100x past
+    # mu fn passed any check. Now a break of EXCESS * mu fn_k reads EXCESS fn_k / <f>, at any mu and in m or mm
+    excess = 1e-3
+    path = tmp_path / "m.json"
+    save_network(jammed60, path)
+    mm = _rescaled_copy(path, tmp_path / "mm.json", 1e3)
+    # the same pressure in both unit systems: forces 1000x larger in mm (2D: force = pressure x length)
+    models = [build_model(load_network(p), mu=mu, pressure=1e-2) for p in (path, mm)]
+    x = chebyshev_center(models[0]).x.copy()
+    m, k = models[0].n_contacts, 7
+    x[m + k] = mu * x[k] * (1 + excess)  # ft_k = (1 + excess) mu fn_k: outside the cone by excess mu fn_k
+    res = [model.verify(x) for model in models]
+    assert res[0].coulomb == pytest.approx(excess * x[k], rel=1e-6)
+    assert res[1].coulomb == pytest.approx(res[0].coulomb, rel=1e-6)
+    assert models[1].force_scale == pytest.approx(1e3 * models[0].force_scale, rel=1e-9)
+    for key, value in res[0].as_dict().items():  # every figure the same in mm (the moved ft_k unbalances both alike)
+        assert res[1].as_dict()[key] == pytest.approx(value, rel=1e-6, abs=1e-12), key
 
 
 # ----------------------------------------------------------------------------- one empty set, one message
@@ -140,6 +202,45 @@ def test_unbalanced_wall_loads_one_message_exit_3_from_every_command(unbalanced_
     (message,) = messages
     assert "no force network balances wall loads {'left': 7.5, 'bottom': 4.75, 'right': 5.0, 'top': 4.75}" in message
     assert "force balance grain" in message  # the certificate's grains
+
+
+def _wall_of_rattlers(tmp_path: Path) -> Path:
+    """A disk (weight 2) on two fixed supports, and a fixed wall whose one contact is with a rattler (one contact).
+
+    The recorded forces put 5 on that wall: after pruning, no load-bearing contact reaches it.
+    """
+    from fneopt.network import Network
+
+    c, s = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    pos = np.array([[0.0, 0.0], [2 * c, -2 * s], [-2 * c, -2 * s], [-6.0, 0.0], [-4.0, 0.0]])
+    load = np.array([[0.0, -2.0], [0, 0], [0, 0], [0, 0], [0, 0]])
+    net = Network.from_arrays(pos, np.ones(5), [1, 2, 3], [0, 0, 4], load=load, fixed=[False, True, True, True, False])
+    path = tmp_path / "wall.json"
+    save_network(net, path)
+    doc = json.loads(path.read_text())
+    doc["contacts"]["force"] = [[-1.0, 1.0], [1.0, 1.0], [5.0, 0.0]]
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_a_wall_no_contact_reaches_is_one_infeasibility_line_in_user_units(tmp_path, capsys):
+    # issue 33: "wall load left must be 21.813 (scaled) but no contact contributes to it", a scaled value and
+    # not the reason; now the one message of an empty set (exit 3 from every command), the load as recorded
+    path = _wall_of_rattlers(tmp_path)
+    with pytest.raises(InfeasibleError) as err:
+        build_model(load_network(path), wall_loads={"left": ([3], 5.0)})
+    assert str(err.value) == ("infeasible: no force network balances grain loads (net [0.0, -2.0]), wall loads "
+                              "{'left': 5.0}, frictionless; most implicated constraints: wall load left (5 in the "
+                              "input's force units, but no load-bearing contact reaches it)")
+    messages = set()
+    for command in ("info", "center", "bounds", "sample"):
+        capsys.readouterr()
+        extra = ["--n", "10", "--seed", "1", "--out", str(tmp_path / "s.npz")] if command == "sample" else []
+        assert main([command, str(path), "--wall-load", "measured", *extra]) == EXIT_INFEASIBLE
+        messages.add(capsys.readouterr().err)
+    (message,) = messages
+    assert "(scaled)" not in message and len(message.strip().splitlines()) == 1
+    assert "'body 2': 5.0}" in message and "wall load body 2 (5 in the input's force units" in message
 
 
 def test_a_stalled_implicit_equality_search_is_decided_by_a_feasibility_solve(unbalanced_box, monkeypatch):
@@ -324,7 +425,10 @@ def fuzz_files(tmp_path_factory):
     particles, contacts = write_multiframe(root / "files", pos, rad, pairs, forces, frames=(1,))
     box = root / "box.json"
     save_network(read_photoelastic(particles, contacts), box)
-    return {"tri": str(tri), "box": str(box), "out": str(root)}
+    junk = root / "junk.txt"
+    junk.write_text("not a table\n")
+    return {"tri": str(tri), "box": str(box), "out": str(root), "particles": str(particles), "contacts": str(contacts),
+            "junk": str(junk)}
 
 
 FUZZ_MODEL_OPTIONS = [
@@ -382,6 +486,18 @@ def test_infer_option_fuzz_exits_0_2_or_3_with_one_line(fuzz_files, capsys, opti
         assert captured.err.startswith("fneopt: error:") and len(captured.err.strip().splitlines()) == 1
 
 
+def test_a_closed_pipe_ends_quietly_with_141(fuzz_files):
+    # issue 33: `fneopt bounds ... | head -1` printed "fneopt: error: : Broken pipe" (exit 2)
+    read, write = os.pipe()
+    os.close(read)  # the reader left before the first line
+    try:
+        proc = subprocess.run([sys.executable, "-m", "fneopt", "info", fuzz_files["tri"]], stdout=write,
+                              stderr=subprocess.PIPE, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"}, timeout=120)
+    finally:
+        os.close(write)
+    assert proc.returncode == 141 and proc.stderr == b""
+
+
 # ------------------------------------------------------------------------------------------ 0-dimensional hull
 def _grain_on_two_supports(weight: float = 2.0):
     """A free disk resting on two fixed disks at 30 degrees below horizontal: fn = weight on each, exactly."""
@@ -435,6 +551,44 @@ def test_a_failed_table_write_keeps_the_old_table(fuzz_files, tmp_path, capsys, 
     ["scene", "triangular", "--L", "3", "--out", "{out}/no/such/folder/s.json"],
     ["export", "{tri}", "--format", "npz", "--out", "{out}/p.npz"], ["export", "{tri}", "--format", "nope", "--out", "x"],
     ["info", "{out}/missing.json"], ["center", "{out}"],
+    # sample: every refusal one line; runs that work exit 0
+    ["sample", "{tri}", "--n", "20", "--seed", "1", "--out", "{out}/s.npz"],
+    ["sample", "{tri}", "--n", "20", "--seed", "1", "--mu", "1e-8", "--out", "{out}/s.npz"],
+    ["sample", "{tri}", "--n", "0", "--seed", "1", "--out", "{out}/s.npz"], ["sample", "{tri}", "--n", "20", "--out", "x"],
+    ["sample", "{tri}", "--n", "20", "--seed", "1", "--out", "{out}/no/such/folder/s.npz"],
+    ["sample", "{tri}", "--n", "20", "--seed", "1", "--chains", "0", "--out", "{out}/s.npz"],
+    ["sample", "{tri}", "--n", "20", "--seed", "1", "--rounding", "dikin", "--method", "local", "--out", "{out}/s.npz"],
+    ["sample", "{tri}", "--n", "20", "--seed", "1", "--time-limit", "nan", "--out", "{out}/s.npz"],
+    ["sample", "{tri}", "--n", "20", "--seed", "1", "--overrelax", "5", "--out", "{out}/s.npz"],
+    ["sample", "{tri}", "--n", "20", "--seed", "1", "--reduced", "--stats-only", "--out", "{out}/s.npz"],
+    ["sample", "{tri}", "--n", "20", "--seed", "1", "--max-imbalance", "-1", "--out", "{out}/s.npz"],
+    ["sample", "{tri}", "--n", "20", "--seed", "1", "--gravity", "nan", "--out", "{out}/s.npz"],
+    ["sample", "{box}", "--n", "20", "--seed", "1", "--out", "{out}/s.npz"],
+    ["sample", "{box}", "--n", "20", "--seed", "1", "--wall-load", "measured", "--out", "{out}/s.npz"],
+    # import: unreadable tables, bad options, missing files
+    ["import", "photoelastic", "--particles", "{particles}", "--contacts", "{contacts}", "--out", "{out}/i.json"],
+    ["import", "photoelastic", "--particles", "{particles}", "--contacts", "{contacts}", "--frame", "9", "--out", "x"],
+    ["import", "photoelastic", "--particles", "{particles}", "--contacts", "{contacts}", "--mu", "-1", "--out", "x"],
+    ["import", "photoelastic", "--particles", "{particles}", "--contacts", "{contacts}", "--pixel-size", "nan",
+     "--out", "x"],
+    ["import", "photoelastic", "--particles", "{particles}", "--contacts", "{contacts}", "--particle-columns", "x=",
+     "--out", "x"],
+    ["import", "photoelastic", "--particles", "{junk}", "--contacts", "{junk}", "--out", "x"],
+    ["import", "lammps", "--grains", "{junk}", "--contacts", "{junk}", "--out", "x"],
+    ["import", "liggghts", "--grains", "{out}/missing", "--contacts", "{junk}", "--out", "x"],
+    ["import", "mercury", "{junk}", "--out", "x"], ["import"],
+    # scene-lammps refuses before LAMMPS starts
+    ["scene-lammps", "--n", "0", "--out", "x"], ["scene-lammps", "--n", "20", "--mu", "-1", "--out", "x"],
+    ["scene-lammps", "--n", "20", "--pressure", "nan", "--out", "x"], ["scene-lammps", "--n", "20", "--timeout", "0",
+                                                                        "--out", "x"],
+    # study: no name, unknown name (was a bare 'error: ...' line / the list on stdout with exit 2)
+    ["study"], ["study", "no_such_study"],
+    # response and demo refusals
+    ["response", "--F", "1", "--seed", "1", "--n", "10", "--width", "0"], ["response", "--F", "nan", "--seed", "1"],
+    ["response", "--F", "1", "--seed", "1", "--n", "10", "--mu", "-1"],
+    ["response", "--F", "1", "--seed", "1", "--n", "10", "--pressure", "0"],
+    ["response", "--F", "1", "--seed", "1", "--n", "10", "--out", "{out}/no/such/folder/r.csv"],
+    ["demo", "--L", "0"], ["demo", "--pressure", "-1"],
 ], ids=lambda a: " ".join(a))
 def test_other_commands_fuzz_exits_0_2_or_3_with_one_line(fuzz_files, capsys, argv):
     capsys.readouterr()
@@ -444,3 +598,20 @@ def test_other_commands_fuzz_exits_0_2_or_3_with_one_line(fuzz_files, capsys, ar
     assert "Traceback" not in captured.err
     if code:
         assert captured.err.startswith("fneopt: error:") and len(captured.err.strip().splitlines()) == 1
+
+
+def test_the_fuzz_covers_every_command():
+    # every subcommand of `fneopt --help` has rows in one of the fuzz tables above
+    from fneopt.cli import build_parser
+
+    parser = build_parser()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    fuzzed = {"info", "center", "check", "bounds", "infer"} | {
+        argv[0] for argv in _param_values(test_other_commands_fuzz_exits_0_2_or_3_with_one_line, "argv")}
+    assert set(sub.choices) <= fuzzed, set(sub.choices) - fuzzed
+
+
+def _param_values(test, name: str) -> list:
+    """The values of one ``pytest.mark.parametrize`` argument of ``test``."""
+    marks = [m for m in getattr(test, "pytestmark", []) if m.name == "parametrize" and m.args[0] == name]
+    return list(marks[0].args[1])

@@ -249,7 +249,7 @@ def test_network_that_cannot_carry_isotropic_pressure():
         shear_scan(net, 4)
     line = square(4)
     only_x = line.subset(np.ones(line.n_grains, dtype=bool), np.abs(line.normal[:, 0]) > 0.5)
-    with pytest.raises(InfeasibleError, match="cannot carry the isotropic pressure.*no contact contributes"):
+    with pytest.raises(InfeasibleError, match="cannot carry the isotropic pressure.*no load-bearing contact reaches it"):
         max_shear(only_x, angle_deg=0.0)
 
 

@@ -182,7 +182,10 @@ def test_a_wall_grain_without_contacts_is_refused():
 def test_a_wall_load_on_pruned_contacts_only_is_infeasible():
     # a free disk held by one wall contact is a rattler: its wall cannot carry a load
     net = Network.from_arrays([[0.0, 0.0], [2.0, 0.0]], [1.0, 1.0], [0], [1], fixed=[True, False])
-    with pytest.raises(InfeasibleError, match="wall load floor must be"):
+    # the one message of an empty set, the load in the input's units (it said "must be 1 (scaled)")
+    with pytest.raises(InfeasibleError, match=r"no force network balances wall loads \{'floor': 1.0\}, frictionless; "
+                       r"most implicated constraints: wall load floor \(1 in the input's force units, but no "
+                       r"load-bearing contact reaches it\)"):
         build_model(net, wall_loads={"floor": ([0], 1.0)})
 
 

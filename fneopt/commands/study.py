@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import fneopt
+from fneopt.errors import ModelError
 
 
 def study_dirs() -> list[Path]:
@@ -33,18 +34,19 @@ def available_studies() -> dict[str, Path]:
 
 def cmd_study(args: argparse.Namespace) -> int:
     studies = available_studies()
-    if args.list or args.name is None:
+    known = ", ".join(studies) or "none found (looked in a studies/ folder beside the package and in ./studies)"
+    if args.list:
         if not studies:
-            print("no studies found (looked in a studies/ folder beside the package and in ./studies)")
-            return 0 if args.list else 2
+            print(f"no studies {known[len('none '):]}")
         for name, path in studies.items():
             doc = (path.read_text(encoding="utf-8").split('"""')[1].strip().splitlines() or [""])[0]
             print(f"{name:20s} {doc}")
-        return 0 if args.list else 2
+        return 0
+    # one line on stderr, exit 2, as every other refusal (the list went to stdout with exit 2 before)
+    if args.name is None:
+        raise ModelError(f"study needs a NAME: {known} (fneopt study --list says what each does)")
     if args.name not in studies:
-        known = ", ".join(studies) or "none found"
-        print(f"error: unknown study {args.name!r}; available: {known}", file=sys.stderr)
-        return 2
+        raise ModelError(f"unknown study {args.name!r}; available: {known}")
     path = studies[args.name]
     saved = sys.argv
     sys.argv = [str(path), *args.study_args]

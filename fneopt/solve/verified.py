@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fneopt.errors import InfeasibleError, SolverError, VerificationError
-from fneopt.model import ForceModel, Residuals
+from fneopt.model import ForceModel, Residuals, imposed_description
 from fneopt.solve.base import Outcome, Session
 from fneopt.solve.duality import dual_infeasibility, upper_bound
 from fneopt.solve.status import Status
@@ -60,17 +60,8 @@ class Solution:
 
 
 def describe_imposed(model: ForceModel) -> str:
-    parts = []
-    imp = model.imposed
-    if "stress" in imp:
-        parts.append(f"stress {np.round(np.asarray(imp['stress']), 12).tolist()}")
-    if "total_load" in imp:
-        parts.append(f"grain loads (net {np.round(np.asarray(imp['total_load']), 12).tolist()})")
-    if "wall_loads" in imp:
-        parts.append(f"wall loads {imp['wall_loads']}")
-    if hasattr(model, "network"):
-        parts.append(f"mu = {model.mu:g}" if model.frictional else "frictionless")
-    return "no force network balances " + ", ".join(parts) if parts else "the constraints have no common point"
+    """The one message of an empty set (:func:`fneopt.model.imposed_description`), the loads in the input's units."""
+    return imposed_description(model.imposed, model.mu if hasattr(model, "network") else None)
 
 
 def infeasible_error(model: ForceModel, outcome: Outcome) -> InfeasibleError:
