@@ -93,6 +93,14 @@ def _chains_note(at: pd.DataFrame) -> str:
             f"max R-hat {rhat.min():.3f}-{rhat.max():.3f})")
 
 
+def _rests_on(r: pd.DataFrame, name: str) -> str:
+    """Which packings a claim on ``name`` rests on: how many, and seeds per mu."""
+    rows = r[np.isfinite(pd.to_numeric(r[name], errors="coerce"))]
+    per_mu = rows.groupby("mu")["seed"].apply(lambda v: ",".join(str(int(x)) for x in sorted(v)))
+    return (f"rests on {len(rows)} packings, seeds per mu: "
+            + "; ".join(f"{mu:g}: {seeds}" for mu, seeds in per_mu.items()))
+
+
 def _short_chains(r: pd.DataFrame) -> str:
     """Where a chain missed its targets: there eta_1 / eta_2 are low estimates (a chain that starts at the centre
     and has not mixed underestimates the spread)."""
@@ -130,7 +138,9 @@ def _dimension(s: pd.DataFrame, r: pd.DataFrame, dim: int, grid: Sequence[float]
             continue
         have = s.loc[np.isfinite(s[f"{name}_mean"]), "mu"].tolist()
         missing = [m for m in grid if m not in have]
-        peak, fall_at, share = _mechanism(r, name, grid, rng)
+        # a chain measure rests on the packings whose chains reached their targets only
+        basis_rows = r[r["sampler_ok"].astype(bool)] if name.startswith("eta_") and "sampler_ok" in r else r
+        peak, fall_at, share = _mechanism(basis_rows, name, grid, rng)
         if not np.isfinite(peak):
             lines.append(f"DOES NOT HOLD: {name} peaks within one grid step of the steepest fall of z: fewer than 3 mu "
                          f"values have a {meaning}")
@@ -140,7 +150,8 @@ def _dimension(s: pd.DataFrame, r: pd.DataFrame, dim: int, grid: Sequence[float]
         chains = f"; {_chains_note(r[r['mu'] == peak])}{_short_chains(r)}" if name.startswith("eta_") else ""
         lines.append(f"{VERDICT[_grid_step(grid, peak, fall_at) <= 1]}: {name} ({meaning}) peaks within one grid step "
                      f"of the steepest fall of z: maximum {value:.4g} at mu = {peak:g}, z falls fastest at "
-                     f"mu = {fall_at:g} (in {share:.0%} of {BOOTSTRAP} bootstrap resamples over seeds{chains}{gaps})")
+                     f"mu = {fall_at:g} (in {share:.0%} of {BOOTSTRAP} bootstrap resamples over seeds{chains}{gaps}; "
+                     f"{_rests_on(basis_rows, name)})")
         inside = PEAK_RANGE[0] <= peak <= PEAK_RANGE[1]
         lines.append(f"{VERDICT[inside]}: {name} peaks near mu ~ 0.1 (the literature's value): maximum at mu = {peak:g} "
                      f"(asked: {PEAK_RANGE[0]:g} <= mu <= {PEAK_RANGE[1]:g})")
@@ -164,12 +175,18 @@ def _inputs(r: pd.DataFrame, bound_error: float) -> list[str]:
                      f"({len(r) - len(bad)} of {len(r)} packings" + (f"; averaged in, flagged here: {detail})" if detail
                                                                       else ")"))
     if "sampler_ok" in r:
-        short = r[~r["sampler_ok"].astype(bool)]
+        not_ok = r[~r["sampler_ok"].astype(bool)]
+        pending = not_ok["sampler"].fillna("").str.startswith("not run yet")
+        short = not_ok[~pending]
         where = ", ".join(f"{m:g}" for m in sorted(short["mu"].unique()))
         ess = pd.to_numeric(short["sampler_min_ess"], errors="coerce")
         reached = (f"; short at mu = {where}: min ESS {ess.min():.0f}-{ess.max():.0f}, dimension "
-                   f"{int(short['sampler_dim'].min())}-{int(short['sampler_dim'].max())}; values from those chains are "
-                   "estimates, eta_1_se gives the error of eta_1 from its own trace" if len(short) else "")
+                   f"{int(short['sampler_dim'].min())}-{int(short['sampler_dim'].max())}; left out of the chain "
+                   "measures" if len(short) else "")
+        if pending.any():
+            waiting = ", ".join(f"{m:g}" for m in sorted(not_ok.loc[pending, "mu"].unique()))
+            reached += f"; no chains yet at these targets: {int(pending.sum())} packings at mu = {waiting}"
+        short = not_ok
         lines.append(f"{VERDICT[short.empty]}: chains reached bulk and folded ESS >= {TARGET_ESS:g} and R-hat < {TARGET_RHAT:g} "
                      "in every force variable in "
                      f"every packing ({len(r) - len(short)} of {len(r)}{reached})")

@@ -98,6 +98,14 @@ def _midrange_eta(rows: Any, mean_fn: float) -> float:
     return float(((rows["max"] - rows["min"])[live] / mid[live]).mean()) if live.any() else np.nan
 
 
+#: the fields :func:`sampler_measures` gives, as they stand before any chain has run
+NOT_SAMPLED: dict[str, Any] = {
+    "eta_1": np.nan, "eta_1_se": np.nan, "eta_2": np.nan, "sampler_min_ess": np.nan, "sampler_max_rhat": np.nan,
+    "eta_1_trace_ess": np.nan, "eta_1_trace_rhat": np.nan, "sampler_draws": 0, "sampler_steps": 0, "sampler_dim": 0,
+    "sampler_seconds": 0.0, "sampler_ok": False, "sampler_method": "", "sampler_ess_per_second": np.nan, "sampler": "",
+}
+
+
 def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, time_limit: float,
                      chains: int = 4) -> dict[str, Any]:
     """eta_1 and eta_2 from chains run to ``ess`` / ``rhat`` within ``time_limit`` seconds of sampling.
@@ -114,12 +122,7 @@ def sampler_measures(model: Any, seed: int, *, ess: float, rhat: float, time_lim
     from fneopt.sampling.diagnostics import ess_bulk_and_rhat
     from fneopt.sampling.sampler import sample
 
-    out: dict[str, Any] = {"eta_1": np.nan, "eta_1_se": np.nan, "eta_2": np.nan,
-                           "sampler_min_ess": np.nan, "sampler_max_rhat": np.nan,
-                           "eta_1_trace_ess": np.nan, "eta_1_trace_rhat": np.nan, "sampler_draws": 0,
-                           "sampler_steps": 0, "sampler_dim": 0, "sampler_seconds": 0.0, "sampler_ok": False,
-                           "sampler_method": "", "sampler_ess_per_second": np.nan,
-                           "sampler": ""}
+    out: dict[str, Any] = dict(NOT_SAMPLED)
     first_error = ""
     for solver in ("auto", "clarabel"):  # HiGHS can fail on the thin slabs of mu ~ 1e-3: then Clarabel
         try:

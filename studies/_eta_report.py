@@ -18,6 +18,8 @@ MEASURES = {
     "eta_1": "eta_1 = sqrt(sum Var f_k) / ||<F>||  (samples)",
     "eta_2": "eta_2 = <||F_a - F_b||> / ||<F>||  (samples)",
 }
+#: measures from the chains: they count only where the chains met their targets
+CHAIN_MEASURES = ("eta_1", "eta_1_se", "eta_2")
 #: x position standing for mu = 0 on the log axis
 MU0_POSITION = 2e-4
 #: figures averaged over seeds
@@ -33,14 +35,18 @@ def ok_rows(runs: pd.DataFrame) -> pd.DataFrame:
 
 def summarise(runs: pd.DataFrame, by: tuple[str, ...] = ("dim", "mu")) -> pd.DataFrame:
     """Mean and standard error over seeds per (dim, mu). ``sampler_ok_mean`` is the fraction of
-    packings whose chains met the ESS and R-hat targets: eta_1 / eta_2 means include the others,
-    whose values are estimates from chains that had not mixed (drawn hollow in the figure)."""
+    packings whose chains met the ESS and R-hat targets; the chain measures (:data:`CHAIN_MEASURES`)
+    are averaged over those packings only (``*_count`` says how many), never over chains that had
+    not mixed (a mu where some packings lack them is drawn hollow in the figure)."""
     ok = ok_rows(runs).copy()
-    if "sampler_ok" in ok:
-        ok["sampler_ok"] = ok["sampler_ok"].astype(float)
     cols = [c for c in COLUMNS if c in ok]
     for c in cols:
         ok[c] = pd.to_numeric(ok[c], errors="coerce")
+    if "sampler_ok" in ok:
+        ok["sampler_ok"] = ok["sampler_ok"].astype(bool).astype(float)
+        for c in CHAIN_MEASURES:
+            if c in ok:
+                ok.loc[ok["sampler_ok"] < 1, c] = np.nan
     g = ok.groupby(list(by))[cols]
     out = g.mean().add_suffix("_mean").join(g.sem().add_suffix("_sem")).join(g.count().add_suffix("_count"))
     return out.assign(packings=g.size()).reset_index()
@@ -136,8 +142,11 @@ def plot_against_z(runs: pd.DataFrame, path: Path) -> None:
                 ax.scatter(x[mask], y[mask], marker="o" if dim == 2 else "^", facecolors=face, s=22,
                            edgecolors=np.where(in_series[mask], "k", colors[mu]).tolist(),
                            label=f"{dim}D, mu = {mu:g}" if face != "none" and mask.any() else None)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
+        if not ax.collections or not any(len(c.get_offsets()) for c in ax.collections):
+            ax.text(0.5, 0.5, "no positive values yet", ha="center", transform=ax.transAxes)
+        else:
+            ax.set_xscale("log")
+            ax.set_yscale("log")
         ax.set_xlabel("z - z_iso  (z_iso = 2d at mu = 0, d + 1 with friction)")
         ax.set_title(label, fontsize=8)
     axes[0].legend(fontsize=6, ncol=2)

@@ -65,7 +65,7 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the study's own modules, beside this file
 
 from _eta_claims import claims  # noqa: E402
-from _eta_measures import TARGET_ESS, TARGET_RHAT, eta3_from_bounds, sampler_measures  # noqa: E402
+from _eta_measures import NOT_SAMPLED, TARGET_ESS, TARGET_RHAT, eta3_from_bounds, sampler_measures  # noqa: E402
 from _eta_packings import load_or_make, packing_key, packing_path  # noqa: E402
 from _eta_report import plot, plot_against_z, summarise, summarise_series  # noqa: E402
 
@@ -285,9 +285,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     interrupted = False
     if args.report_only:
         runs, missing = finished(tasks, out)
-        if runs.empty:
-            print(f"no finished tasks in {out / 'tasks'}", file=sys.stderr)
-            return 1
     else:  # each task makes (or reads) its packing, then analyses it: results land as packings do
         resumed = set(finished(tasks, out)[0].get("key", pd.Series(dtype=str)))
         signal.signal(signal.SIGTERM, signal.default_int_handler)  # a kill stops the run like Ctrl-C
@@ -301,6 +298,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             runs, missing = finished(tasks, out)
             print(f"interrupted: {len(runs)} of {len(tasks)} tasks finished", file=sys.stderr)
     done = time.perf_counter()
+    if not args.report_only:
+        _write_run_info(out, argv, done - start, runs, resumed, interrupted=interrupted, tasks=len(tasks))
+    carried = _earlier_bounds(tasks, missing, out / "tasks")
+    if carried:  # packings whose chains have not run at these targets yet: their eta_3 counts, their chains do not
+        runs = pd.concat([runs, pd.DataFrame(carried)], ignore_index=True)
+    if runs.empty:
+        print(f"no finished tasks in {out / 'tasks'}", file=sys.stderr)
+        return 1
     failed = runs[runs["error"].fillna("") != ""] if "error" in runs else runs.iloc[:0]
     runs.drop(columns=[c for c in ("traceback",) if c in runs]).to_csv(out / "eta_vs_mu_runs.csv", index=False)
     grid_runs = runs[(runs["pressure"] == PRESSURE[q]) & runs["mu"].isin(mus)] if len(runs) else runs
@@ -312,11 +317,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     plot_against_z(runs, out / "eta_vs_z.png")
     text = claims(summary, grid_runs, sorted(set(mus)), series=series_runs, bound_error=BOUND_ERROR)
     if missing:
-        text += (f"\nPARTIAL: {len(missing)} of {len(tasks)} packings not run yet (rerun without --report-only "
-                 f"to finish them): {', '.join(missing)}\n")
+        text += (f"\nPARTIAL: {len(missing)} of {len(tasks)} packings not run yet at these chain targets (rerun "
+                 f"without --report-only to finish them; {len(carried)} of them count above with the eta_3 of an "
+                 f"earlier run and no chain measure): {', '.join(missing)}\n")
     (out / "claims.txt").write_text(text, encoding="utf-8")
-    if not args.report_only:
-        _write_run_info(out, argv, done - start, runs, resumed, interrupted=interrupted, tasks=len(tasks))
     cols = [c for c in ("dim", "mu", "packings", "z_mean", "eta3_all_mean", "eta_1_mean", "eta_2_mean",
                         "sampler_ok_mean") if c in summary]
     print(summary[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
@@ -327,6 +331,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     for _, row in failed.iterrows():
         print(f"  failed {row['key']}: {row['error']}", file=sys.stderr)
     return 1 if len(failed) else 0
+
+
+def _earlier_bounds(tasks: Sequence[Mapping[str, Any]], missing: Sequence[str], tasks_dir: Path) -> list[dict[str, Any]]:
+    """Rows for the ``missing`` tasks that an earlier run bounded (:func:`bounds_source`): its checks
+    and eta_3, with every chain measure blank and ``sampler_ok`` False (the claims on eta_1 / eta_2
+    rest on chains at their targets only)."""
+    rows = []
+    for task in tasks:
+        source = bounds_source(task, tasks_dir) if task["key"] in missing else None
+        if source is not None:
+            rows.append({**source, **NOT_SAMPLED, **task, "bounds_from": source["key"], "error": "",
+                         "sampler": f"not run yet at ESS {task['ess']:g} / R-hat {task['rhat']:g}"})
+    return rows
 
 
 def _write_run_info(out: Path, argv: Sequence[str] | None, wall: float, runs: pd.DataFrame, resumed: set[str], *,
