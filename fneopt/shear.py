@@ -49,6 +49,7 @@ from fneopt.network import Network
 from fneopt.solve import ConicProblem, SolverOptions, Status, VerifyTolerance, get_backend, verify_outcome
 from fneopt.solve.base import Outcome, Session
 from fneopt.solve.highs_backend import HighsBackend, HighsSession
+from fneopt.solve.scaled import friction_metric, open_scaled
 
 #: the smallest tau (at the first angle) above which isotropic pressure counts as infeasible
 ISOTROPIC_TOL = 1e-7
@@ -313,16 +314,18 @@ class _ShearLP:
 
     def open(self, shear: np.ndarray, cold: bool = False) -> None:
         """Point the session at ``shear``: change coefficients in the warm session, or open a new one."""
-        warm_ok = self.method == "warm" and not cold and isinstance(self.session, HighsSession)
+        inner = getattr(self.session, "inner", self.session)  # a friction-scaled session wraps the solver's
+        warm_ok = self.method == "warm" and not cold and isinstance(inner, HighsSession)
         problem = self.problem(shear)
         if warm_ok:
             self.session.change_coefficients(self.rows, self.col, self.column(shear))
             self.session.model = problem  # what verification checks against
             return
-        if isinstance(self.backend, HighsBackend) and not problem.has_cones:
-            self.session = HighsSession(problem, self.options)
-        else:
-            self.session = self.backend.open(problem, self.options)
+        # small friction: solved in ft / mu and the shear column as it is (fneopt.solve.scaled), verified here in
+        # the model's units (unscaled, Clarabel's optimum at mu = 1e-8 broke |ft| <= mu fn by 1.9 mu <f>)
+        D = np.append(friction_metric(self.model), 1.0)
+        backend = HighsBackend() if isinstance(self.backend, HighsBackend) and not problem.has_cones else self.backend
+        self.session = open_scaled(backend, problem, self.options, D)
 
     # ------------------------------------------------------------------ solves
     def solve(self, sense: float) -> Outcome:

@@ -133,6 +133,25 @@ def test_jammed_200_centre_info_dimension_at_tiny_mu(tmp_path, capsys, mu):
     assert np.all(draws["fn"] >= 0) and np.all(np.abs(draws["ft"][..., 0]) <= mu * draws["fn"] * (1 + COULOMB_RTOL))
 
 
+#: yield at tiny mu: the largest relative residual accepted (Coulomb relative to mu <f>), and the agreement
+#: of tau_m between the interior point and the simplex (relative; measured 1e-7 on jammed N = 200)
+YIELD_RESIDUAL, YIELD_AGREE = 1e-7, 1e-5
+
+
+@pytest.mark.parametrize("mu", [1e-8, 1e-3])
+def test_yield_at_tiny_friction_keeps_coulomb_and_agrees_across_solvers(jammed60, mu):
+    # with the Coulomb residual relative to mu <f>, Clarabel's optimum at mu = 1e-8 broke |ft| <= mu fn by 1.9 mu <f>
+    # (exit 4 from `yield`; before, the same point passed as residual 1.9e-8): now solved in ft / mu
+    from fneopt.shear import max_shear
+
+    got = {s: max_shear(jammed60, mu=mu, pressure=1e-2, solver=s) for s in ("clarabel", "highs")}
+    for r in got.values():
+        assert r.residuals.max <= YIELD_RESIDUAL
+        # from the forces themselves: the optimum sits on Coulomb faces, broken by at most YIELD_RESIDUAL mu <f>
+        assert np.max(np.abs(r.ft).ravel() - mu * r.fn) <= YIELD_RESIDUAL * mu * np.mean(r.fn)
+    assert got["clarabel"].tau_m == pytest.approx(got["highs"].tau_m, rel=YIELD_AGREE)
+
+
 def _rescaled_copy(path: Path, out: Path, length: float) -> Path:
     """The network file of ``path`` with every length (positions, radii, cell, branches, lever arms) times
     ``length``: mm for m."""

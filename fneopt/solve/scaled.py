@@ -75,6 +75,17 @@ def open_session(backend: Backend, model: ForceModel, options: SolverOptions, sc
     return ScaledSession(backend, model, options, D)
 
 
+def open_scaled(backend: Backend, problem, options: SolverOptions, D: np.ndarray) -> Session:
+    """``backend.open(problem, options)`` in ``y = x / D`` (a :class:`ScaledSession`), or as it is where ``D`` is
+    all ones or the backend has no multipliers to map; for problems that extend a force model by columns of
+    their own (the shear amplitude of :mod:`fneopt.shear`: ``D`` is the model's :func:`friction_metric` and 1
+    on the extra column)."""
+    D = np.asarray(D, dtype=float)
+    if getattr(backend, "name", "") not in SCALED_BACKENDS or np.all(D == 1.0):
+        return backend.open(problem, options)
+    return ScaledSession(backend, problem, options, D)
+
+
 def _row_scales(M: sp.spmatrix, D: np.ndarray) -> np.ndarray:
     """``1 / ||row of M diag(D)||`` per row (1 for zero rows)."""
     MD = sp.csr_matrix(M) @ sp.diags(D)
@@ -121,6 +132,12 @@ class ScaledSession(Session):
         out = self.inner.minimize(q) if start is None else self.inner.minimize(q, start=self._forward(start))
         return self._back(out)
 
+    def change_coefficients(self, rows: np.ndarray, col: int, values: np.ndarray) -> None:
+        """Change entries of one column of the equality rows (the model's units) in the inner session, each
+        times its row's scale and the column's (the scales stay those of the first matrix: still exact)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        self.inner.change_coefficients(rows, col, np.asarray(values, dtype=float) * self.row_eq[rows] * self.D[col])
+
     def face(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The inner session's optimal face (None where it has none)."""
         face = getattr(self.inner, "face", None)
@@ -145,4 +162,4 @@ class ScaledSession(Session):
             dual_ineq=None if out.dual_ineq is None else np.asarray(out.dual_ineq, dtype=float) / self.row_g)
 
 
-__all__ = ["SCALED_BACKENDS", "ScaledSession", "friction_metric", "open_session", "scaled_by"]
+__all__ = ["SCALED_BACKENDS", "ScaledSession", "friction_metric", "open_scaled", "open_session", "scaled_by"]
