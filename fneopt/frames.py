@@ -221,7 +221,8 @@ class SmallestImbalance:
     outside
         Components (``contact ID n``) that lie outside their interval at every S.
     per_component
-        ``contact ID n`` -> its own smallest S (force units); ``inf`` for those outside.
+        ``contact ID n`` -> its own smallest S (force units), for the components that needed an LP;
+        the others lie between two points found earlier, inside their interval at ``interval``.
     mean_normal_force
         ``<|fn|>`` of the recorded forces (force units): the unit of the percentages.
     member_violations
@@ -256,9 +257,14 @@ def smallest_imbalance(network: Network, *, mu: float | None = None, wall_loads:
     component's interval widens with it. With ``S`` as one more LP variable, the smallest ``S`` at
     which component k can take its recorded value is ``min S`` subject to the soft model's rows
     with ``S`` and ``x_k = recorded``: one LP per component, HiGHS warm-started from the last
-    basis (only the fixed column's bounds change). Each answer's status is checked and its point
-    verified against the soft model at its own ``S`` (to :data:`ALLOWANCE_VERIFY_RTOL` of the force
-    scale). Minimality rests on HiGHS's optimal status.
+    basis (only the fixed column's bounds change). The answer is the largest of these (at least the
+    smallest S at which the soft ensemble is non-empty). Every point found lies in the ensemble at
+    the largest S so far, so a component whose recorded value lies between two of them needs no LP:
+    components are taken farthest from the first point first, and on the 535-disk test frame most
+    are settled that way. Each answer's status is checked and its point verified against the soft
+    model's rows at its own ``S`` (to :data:`ALLOWANCE_VERIFY_RTOL` of the force scale), the largest
+    one also against the network (:meth:`fneopt.model.ForceModel.verify`). Minimality rests on
+    HiGHS's optimal status.
 
     Raises
     ------
@@ -273,7 +279,7 @@ def smallest_imbalance(network: Network, *, mu: float | None = None, wall_loads:
     import highspy
     import scipy.sparse as sp
 
-    from fneopt.errors import SolverError, VerificationError
+    from fneopt.errors import InfeasibleError, SolverError, VerificationError
 
     if mu and network.dim == 3 and (cone is None or cone.kind == "exact"):
         raise ModelError("--max-imbalance auto solves LPs: 3D friction needs a pyramid (--cone inscribed-K)")
@@ -323,42 +329,90 @@ def smallest_imbalance(network: Network, *, mu: float | None = None, wall_loads:
     per: dict[str, float] = {}
     outside: list[str] = []
     tol = ALLOWANCE_VERIFY_RTOL
-    best: tuple[float, str, np.ndarray] | None = None
-    for k in range(n):
-        name = names[k]
-        if k < model.n_contacts and x0[k] < 0:
-            per[name] = float("inf")
-            outside.append(name)
-            continue
-        h.changeColBounds(k, float(x0[k]), float(x0[k]))
+
+    counter = {"lps": 0}
+
+    def solve(k: int | None, what: str, cost: np.ndarray | None = None, s_fixed: float | None = None):
+        """One LP: min S with component k at its recorded value (None: free), or ``cost`` at S = ``s_fixed``.
+
+        Returns the verified point (x, then S), or None if infeasible."""
+        counter["lps"] += 1
+        c = np.zeros(n + 1)
+        if cost is None:
+            c[-1] = 1.0
+        else:
+            c[:n] = cost
+        h.changeColsCost(n + 1, np.arange(n + 1, dtype=np.int32), c)
+        if k is not None:
+            h.changeColBounds(k, float(x0[k]), float(x0[k]))
+        if s_fixed is not None:
+            h.changeColBounds(n, float(s_fixed), float(s_fixed))
         h.run()
         status = h.getModelStatus()
-        h.changeColBounds(k, float(lower[k]), float(upper[k]))
+        if k is not None:
+            h.changeColBounds(k, float(lower[k]), float(upper[k]))
+        if s_fixed is not None:
+            h.changeColBounds(n, 0.0, inf)
         if status == highspy.HighsModelStatus.kInfeasible:
-            per[name] = float("inf")
-            outside.append(name)
-            continue
+            return None
         if status != highspy.HighsModelStatus.kOptimal:
-            raise SolverError(f"the smallest allowance of {name}: HiGHS ended {h.modelStatusToString(status)}")
+            raise SolverError(f"the smallest allowance of {what}: HiGHS ended {h.modelStatusToString(status)}")
         x = np.asarray(h.getSolution().col_value, dtype=float)
-        s = max(float(x[-1]), 0.0)
-        # the point, checked on the rows themselves: soft rows within s, the others exactly, x_k at its value
-        rows = model.G @ x[:n] - model.h - np.where(soft, s, 0.0)
-        eq = model.A_eq @ x[:n] - model.b_eq
-        worst_row = max(float(np.max(rows, initial=0.0)), float(np.max(np.abs(eq), initial=0.0)),
-                        float(np.max(model.lb - x[:n], initial=0.0)), abs(float(x[k] - x0[k])))
+        x[-1] = max(float(x[-1]), 0.0)
+        # the point, checked on the rows themselves: soft rows within S, the others exactly, x_k at its value
+        rows = model.G @ x[:n] - model.h - np.where(soft, x[-1], 0.0)
+        worst_row = max(float(np.max(rows, initial=0.0)),
+                        float(np.max(np.abs(model.A_eq @ x[:n] - model.b_eq), initial=0.0)),
+                        float(np.max(model.lb - x[:n], initial=0.0)), 0.0 if k is None else abs(float(x[k] - x0[k])))
         if not worst_row <= tol:
-            raise VerificationError(f"the smallest allowance of {name}: HiGHS's point breaks the soft model by "
+            raise VerificationError(f"the smallest allowance of {what}: HiGHS's point breaks the soft model by "
                                     f"{worst_row:.3g} of the force scale")
-        per[name] = s * model.force_scale
-        if best is None or per[name] > best[0]:
-            best = (per[name], name, x[:n])
-    worst = "" if best is None else best[1]
-    if best is not None:  # the witness of the largest, verified against the network by the soft model at S
-        res = build_model(network, mu=mu, cone=cone, wall_loads=wall_loads, max_imbalance=best[0],
-                          force_scale=model.force_scale).verify(best[2])
-        if not res.max <= tol:
-            raise VerificationError(f"the smallest allowance ({worst}): its point breaks the soft model by "
-                                    f"{res.max:.3g} of the force scale ({res.as_dict()})")
-    return SmallestImbalance(member, float("nan") if best is None else best[0], worst, tuple(outside), per, mean_fn,
-                             int(violated.sum()), len(per) - len(outside), time.perf_counter() - start)
+        return x
+
+    first = solve(None, "a non-empty soft ensemble")
+    if first is None:
+        raise InfeasibleError(f"{network.source}: no allowance makes the soft ensemble non-empty (the wall loads or "
+                              "grain loads cannot be carried at any S)")
+    # every verified point lies in P(S) for the largest S so far (the sets grow with S): a component whose value
+    # lies between two of them is inside its interval there (convexity) and needs no LP of its own
+    lo, hi = first[:n].copy(), first[:n].copy()
+    s_cur = float(first[-1])
+    best: tuple[float, str, np.ndarray] = (s_cur * model.force_scale, "", first[:n])
+    dead = np.zeros(n, dtype=bool)  # outside at every S
+    dead[: model.n_contacts] = x0[: model.n_contacts] < 0
+    outside = [names[k] for k in np.flatnonzero(dead)]
+    while True:
+        need_up = (x0 > hi + tol) & ~dead
+        need_down = (x0 < lo - tol) & ~dead
+        open_ = need_up | need_down
+        if not open_.any():
+            break
+        # one aggregate LP at the current S pushes every unsettled component towards its value at once
+        x = solve(None, "the unsettled components", cost=np.where(need_down, 1.0, 0.0) - np.where(need_up, 1.0, 0.0),
+                  s_fixed=s_cur)
+        if x is not None:
+            lo, hi = np.minimum(lo, x[:n]), np.maximum(hi, x[:n])
+            if int((((x0 > hi + tol) | (x0 < lo - tol)) & ~dead).sum()) < int(open_.sum()):
+                continue
+        # no progress: the farthest unsettled component needs a larger S, found by its own LP
+        k = int(np.argmax(np.where(open_, np.maximum(x0 - hi, lo - x0), -np.inf)))
+        x = solve(k, names[k])
+        if x is None:
+            dead[k] = True
+            outside.append(names[k])
+            continue
+        per[names[k]] = float(x[-1]) * model.force_scale
+        lo, hi = np.minimum(lo, x[:n]), np.maximum(hi, x[:n])
+        if x[-1] > s_cur:
+            s_cur = float(x[-1])
+            best = (per[names[k]], names[k], x[:n])
+    n_solves = counter["lps"]
+    worst = best[1] or "(none: every component lies inside at the smallest non-empty S)"
+    # the witness of the largest, verified against the network by the soft model at S
+    res = build_model(network, mu=mu, cone=cone, wall_loads=wall_loads, max_imbalance=best[0],
+                      force_scale=model.force_scale).verify(best[2])
+    if not res.max <= tol:
+        raise VerificationError(f"the smallest allowance ({worst}): its point breaks the soft model by "
+                                f"{res.max:.3g} of the force scale ({res.as_dict()})")
+    return SmallestImbalance(member, best[0], worst, tuple(outside), per, mean_fn, int(violated.sum()), n_solves,
+                             time.perf_counter() - start)
