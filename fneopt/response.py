@@ -44,6 +44,7 @@ from fneopt.polytope import reduce
 from fneopt.sampling.diagnostics import MixingWarning, ess_mean
 from fneopt.scenes.response import response_lattice
 from fneopt.solve import SolverOptions, VerifyTolerance, get_backend, minimize
+from fneopt.solve.scaled import open_session
 
 #: residual accepted on the extra (horizontal-pressure) equality rows, scaled units
 EXTRA_ROW_TOL = 1e-7
@@ -247,7 +248,9 @@ def w_envelope(model: ForceModel, *, solver: str = "highs", options: SolverOptio
     T = transmission_matrix(model)
     net = model.network
     backend = get_backend(solver, model)
-    session = backend.open(model, options)
+    # small friction: solved in ft / mu, verified in the model's units (a HiGHS vertex at mu = 1e-3 broke
+    # |ft| <= mu fn by 1.5e-5 mu <f> unscaled: the simplex's feasibility tolerance against a slab mu fn wide)
+    session = open_session(backend, model, options or SolverOptions())
     tol = VerifyTolerance(backend.default_verify, backend.default_verify)
     out = []
     for g in np.flatnonzero(~net.fixed):

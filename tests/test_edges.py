@@ -604,6 +604,8 @@ def test_a_failed_table_write_keeps_the_old_table(fuzz_files, tmp_path, capsys, 
     ["study"], ["study", "no_such_study"],
     # response and demo refusals
     ["response", "--F", "1", "--seed", "1", "--n", "10", "--width", "0"], ["response", "--F", "nan", "--seed", "1"],
+    # exit 4 once the Coulomb residual was relative to mu <f> (a HiGHS vertex 1.5e-5 mu <f> outside); solved in ft / mu
+    ["response", "--F", "1", "--seed", "1", "--n", "10", "--mu", "1e-3", "--width", "4", "--height", "3"],
     ["response", "--F", "1", "--seed", "1", "--n", "10", "--mu", "-1"],
     ["response", "--F", "1", "--seed", "1", "--n", "10", "--pressure", "0"],
     ["response", "--F", "1", "--seed", "1", "--n", "10", "--out", "{out}/no/such/folder/r.csv"],

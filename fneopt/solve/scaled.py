@@ -127,6 +127,11 @@ class ScaledSession(Session):
     def tolerance(self) -> float:
         return self.inner.tolerance
 
+    @property
+    def gap_tolerance(self) -> float:  # type: ignore[override]
+        """The inner session's (a simplex answer's multipliers must prove it optimal, here in the model's units)."""
+        return self.inner.gap_tolerance
+
     def minimize(self, c: np.ndarray, start: Outcome | None = None) -> Outcome:
         q = np.asarray(c, dtype=float) * self.D
         out = self.inner.minimize(q) if start is None else self.inner.minimize(q, start=self._forward(start))
