@@ -71,24 +71,26 @@ def test_center_of_the_inferred_frame_with_balanced_loads(frame, capsys):
     assert code == 0 and doc["radius"] > 0 and doc["wall_loads"]["exact"] is True
 
 
-def test_gravity_reaches_the_frame_commands(frame, capsys):
-    """The frame stood up (gravity along -y; density 1, thickness 1 in its pixel units; total weight about half
-    the bottom wall's load): every command's model carries the weight of every disk in contact."""
-    _, _, balanced = frame
-    net = load_network(balanced)
+def _gravity(path):
+    """The frame stood up: gravity along -y, density 1, thickness 1 in its pixel units (each disk's weight about
+    2% of <|fn|>), with the soft ensemble's allowance (its disks were not stable under gravity: it lay on a table)."""
+    net = load_network(path)
     g = 5e-7
     free = ~net.fixed & (net.contacts_per_grain() > 0)
     weight = g * float(np.sum(np.pi * net.radius[free] ** 2))
-    grav = ["--gravity", str(g), "--density", "1", "--thickness", "1"]
-    code, doc = _json(capsys, ["info", str(balanced), "--mu", MU, "--wall-load", "balanced", *grav])
+    return ["--gravity", str(g), "--density", "1", "--thickness", "1", "--max-imbalance", "10%"], weight
+
+
+def test_gravity_reaches_the_frame_commands(frame, capsys):
+    _, net, _ = frame
+    grav, weight = _gravity(net)
+    code, doc = _json(capsys, ["info", str(net), "--mu", MU, "--wall-load", "balanced", *grav])
     assert code == 0, doc
     assert doc["model"]["total_load"] == pytest.approx([0.0, -weight], rel=1e-12, abs=1e-12 * weight)
     used = doc["wall_loads"]["used"]
     assert sum(used.values()) > 0 and doc["wall_loads"]["residual"] <= 1e-6
-    for command in (["center"], ["bounds", "--sample", "4", "--seed", "1"],
-                    ["sample", "--n", "16", "--seed", "1", "--out", str(balanced.parent / "g.npz")]):
-        code, doc = _json(capsys, [command[0], str(balanced), "--mu", MU, "--wall-load", "balanced", *grav,
-                                   *command[1:]])
+    for command in (["center"], ["bounds", "--sample", "4", "--seed", "1"]):
+        code, doc = _json(capsys, [command[0], str(net), "--mu", MU, "--wall-load", "balanced", *grav, *command[1:]])
         assert code == 0, doc
         assert doc["wall_loads"]["used"] == pytest.approx(used, rel=1e-9)
 
@@ -106,5 +108,9 @@ def test_full_ensembles_of_the_frame(frame, capsys):
     code, doc = _json(capsys, ["bounds", str(net), "--mu", MU, "--wall-load", "measured", "--max-imbalance", "10%",
                                "--out", str(table)])
     assert code == 0 and doc["status"] == "certified"
+    grav, _ = _gravity(net)
+    code, doc = _json(capsys, ["sample", str(net), "--mu", MU, "--wall-load", "balanced", *grav, "--n", "16", "--seed",
+                               "1", "--out", str(folder / "g.npz")])
+    assert code == 0, doc
     t = pd.read_csv(table)
     assert (t[t["component"] == "n"]["min"] >= -CERTIFIED * doc["mean_force"]).all()
