@@ -23,7 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
-from _eta_measures import TARGET_ESS, TARGET_RHAT
+from _eta_measures import NOT_RUN_YET, TARGET_ESS, TARGET_RHAT
 from _eta_report import ok_rows
 
 #: a measure "tends to 0" at an end of the mu range when its value there is below this fraction of its peak
@@ -176,7 +176,7 @@ def _inputs(r: pd.DataFrame, bound_error: float) -> list[str]:
                                                                       else ")"))
     if "sampler_ok" in r:
         not_ok = r[~r["sampler_ok"].astype(bool)]
-        pending = not_ok["sampler"].fillna("").str.startswith("not run yet")
+        pending = not_ok["sampler"].fillna("").str.startswith(NOT_RUN_YET)
         short = not_ok[~pending]
         where = ", ".join(f"{m:g}" for m in sorted(short["mu"].unique()))
         ess = pd.to_numeric(short["sampler_min_ess"], errors="coerce")
@@ -186,10 +186,9 @@ def _inputs(r: pd.DataFrame, bound_error: float) -> list[str]:
         if pending.any():
             waiting = ", ".join(f"{m:g}" for m in sorted(not_ok.loc[pending, "mu"].unique()))
             reached += f"; no chains yet at these targets: {int(pending.sum())} packings at mu = {waiting}"
-        short = not_ok
-        lines.append(f"{VERDICT[short.empty]}: chains reached bulk and folded ESS >= {TARGET_ESS:g} and R-hat < {TARGET_RHAT:g} "
+        lines.append(f"{VERDICT[not_ok.empty]}: chains reached bulk and folded ESS >= {TARGET_ESS:g} and R-hat < {TARGET_RHAT:g} "
                      "in every force variable in "
-                     f"every packing ({len(r) - len(short)} of {len(r)}{reached})")
+                     f"every packing ({len(r) - len(not_ok)} of {len(r)}{reached})")
     return lines
 
 

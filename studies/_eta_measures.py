@@ -98,6 +98,8 @@ def _midrange_eta(rows: Any, mean_fn: float) -> float:
     return float(((rows["max"] - rows["min"])[live] / mid[live]).mean()) if live.any() else np.nan
 
 
+#: how the ``sampler`` column of a packing whose chains have not run at the current targets begins
+NOT_RUN_YET = "not run yet"
 #: the fields :func:`sampler_measures` gives, as they stand before any chain has run
 NOT_SAMPLED: dict[str, Any] = {
     "eta_1": np.nan, "eta_1_se": np.nan, "eta_2": np.nan, "sampler_min_ess": np.nan, "sampler_max_rhat": np.nan,

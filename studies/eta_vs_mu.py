@@ -65,7 +65,7 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the study's own modules, beside this file
 
 from _eta_claims import claims  # noqa: E402
-from _eta_measures import NOT_SAMPLED, TARGET_ESS, TARGET_RHAT, eta3_from_bounds, sampler_measures  # noqa: E402
+from _eta_measures import NOT_RUN_YET, NOT_SAMPLED, TARGET_ESS, TARGET_RHAT, eta3_from_bounds, sampler_measures  # noqa: E402
 from _eta_packings import load_or_make, packing_key, packing_path  # noqa: E402
 from _eta_report import plot, plot_against_z, summarise, summarise_series  # noqa: E402
 
@@ -342,7 +342,7 @@ def _earlier_bounds(tasks: Sequence[Mapping[str, Any]], missing: Sequence[str], 
         source = bounds_source(task, tasks_dir) if task["key"] in missing else None
         if source is not None:
             rows.append({**source, **NOT_SAMPLED, **task, "bounds_from": source["key"], "error": "",
-                         "sampler": f"not run yet at ESS {task['ess']:g} / R-hat {task['rhat']:g}"})
+                         "sampler": f"{NOT_RUN_YET} at ESS {task['ess']:g} / R-hat {task['rhat']:g}"})
     return rows
 
 
