@@ -30,21 +30,27 @@ STATUS_TABLE: dict[str, Status] = {
 }
 
 
-def conic_form(model: ForceModel) -> tuple[sp.csc_matrix, np.ndarray, list[tuple[str, int]]]:
+def conic_form(model: ForceModel, drop_implied: bool = False) -> tuple[sp.csc_matrix, np.ndarray, list[tuple[str, int]]]:
     """Stack the model as ``A x + s = b`` with ``s`` in (zero, nonnegative, SOC, ...) cones.
 
-    Returns the matrix, right-hand side and the cone list as (kind, dimension) pairs, kind in
-    ``zero``, ``nonneg``, ``soc``.
+    With ``drop_implied``, the rows ``x_n >= 0`` of cone axes (``||x_t|| <= mu x_n`` with mu > 0
+    implies them) are left out: a smaller KKT system, the same set. Returns the matrix, right-hand
+    side and the cone list as (kind, dimension) pairs, kind in ``zero``, ``nonneg``, ``soc``.
     """
     n = model.n_vars
     blocks = [model.A_eq, model.G]
     rhs = [model.b_eq, model.h]
     cones: list[tuple[str, int]] = [("zero", model.A_eq.shape[0])]
-    finite_lb = np.flatnonzero(np.isfinite(model.lb))
+    lb = np.asarray(model.lb, dtype=float)
+    if drop_implied and model.has_cones and model.mu > 0:
+        axes = np.asarray(model.soc_normal)
+        lb = lb.copy()
+        lb[axes[lb[axes] == 0]] = -np.inf
+    finite_lb = np.flatnonzero(np.isfinite(lb))
     finite_ub = np.flatnonzero(np.isfinite(model.ub))
     eye = sp.identity(n, format="csr")
     blocks += [-eye[finite_lb], eye[finite_ub]]
-    rhs += [-model.lb[finite_lb], model.ub[finite_ub]]
+    rhs += [-lb[finite_lb], model.ub[finite_ub]]
     cones.append(("nonneg", model.G.shape[0] + finite_lb.size + finite_ub.size))
     if model.has_cones:
         k = len(model.soc_normal)
@@ -93,6 +99,14 @@ def _split_form(model: ForceModel, T: sp.csr_matrix) -> tuple[sp.csc_matrix, np.
 #: static KKT regularisation of the retry after a NumericalError / AlmostSolved (Clarabel's default is 1e-8).
 #: 2D friction at mu = 1e6 on the triangular lattice: 46 of 192 bound LPs failed with the default, none with this.
 RETRY_REGULARIZATION = 1e-7
+#: static KKT regularisation of cone programs from the first solve: at Clarabel's default (1e-8) the 3D LAMMPS
+#: packing (500 spheres, mu = 0.5) ended AlmostSolved at tolerance 2e-10 on 5 of 6 objectives and every one was
+#: solved again by the retry (1.7-2.0 s per objective); at 1e-7 from the start, Solved in one solve with the same
+#: certified widths (1.1-1.2 s, same run, loaded machine: benchmarks/cone_bounds.py)
+CONE_REGULARIZATION = RETRY_REGULARIZATION
+#: leave out the cone axes' rows ``fn >= 0`` (implied by the cones: :func:`conic_form`); 944 of 6359 rows on that
+#: packing
+DROP_IMPLIED = True
 #: statuses that trigger the retry
 _RETRY = (Status.NUMERICAL_ERROR, Status.INACCURATE)
 
@@ -112,7 +126,7 @@ class ClarabelSession(Session):
             self._split = None
         if options.formulation == "split" and self._split is None:
             raise ModelError("formulation 'split' needs a 2D model with friction (mu > 0) and its Coulomb rows")
-        A, b, cone_list = conic_form(model) if self._split is None else _split_form(model, self._split)
+        A, b, cone_list = conic_form(model, drop_implied=DROP_IMPLIED) if self._split is None else _split_form(model, self._split)
         cones = []
         for kind, dim in cone_list:
             if kind == "zero":
@@ -141,10 +155,12 @@ class ClarabelSession(Session):
             # 500-sphere LAMMPS packing (0.85 s against 1.14 s per solve idle, 3.1 s against 6.2 s loaded)
             settings.direct_solve_method = "faer"
             settings.max_threads = 1
+            settings.static_regularization_constant = CONE_REGULARIZATION
         if not self.options.refinement and not robust:
             settings.iterative_refinement_enable = False
-        if robust:
-            settings.static_regularization_constant = RETRY_REGULARIZATION
+        if robust:  # cones start at CONE_REGULARIZATION: their retry goes 10x beyond it
+            cones = getattr(self.model, "has_cones", False)
+            settings.static_regularization_constant = max(RETRY_REGULARIZATION, 10 * CONE_REGULARIZATION if cones else 0)
         return settings
 
     def _solve(self, q: np.ndarray, robust: bool):
