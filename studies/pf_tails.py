@@ -11,6 +11,9 @@ found b ~ 2.0 in 2D and b ~ 1.7 in 3D (faster than exponential). Systems:
 - ``fcc``: the periodic fcc crystal of L^3 cells (3D);
 - ``jammed4d``: a jammed 4D soft-sphere packing (:func:`fneopt.scenes.jammed.jammed`); its
   contacts differ, so the one whose largest force is the most multiples of its mean is used.
+  ``--z4d Z`` compresses it to the contact number ``Z`` (the pressure found by bisection in
+  log p); the published 4D exponent, b = 1.4(1), is for z ~ 20.9 (van Eerd et al. 2007), and the
+  claim compares with it only for a packing within :data:`LITERATURE_Z_WINDOW` of that z.
 
 Each system is run for ``--seeds`` independent seeds; b is reported as mean +- standard error
 over seeds (the fit's own error is also given). Outputs in OUT: ``pf_tails.csv`` (log P per
@@ -22,6 +25,7 @@ Usage::
 
     python studies/pf_tails.py --out studies/results/pf_tails   # L = 10 (2D), L = 2 (3D), n = 128 (4D): ~10 min
     python studies/pf_tails.py --quick --out /tmp/pf_quick      # about a minute
+    python studies/pf_tails.py --systems jammed4d --z4d 20.9 --out studies/results/pf_tails_4d_z21
     python studies/pf_tails.py --report-only --out OUT          # claims.txt, fits CSV and PNG from OUT/pf_tails.json
 """
 
@@ -41,14 +45,52 @@ from fneopt.sampling.umbrella import contact_functional, functional_range, umbre
 from fneopt.scenes import fcc, triangular
 from fneopt.scenes.jammed import jammed
 
+#: the 4D packing's pressure (in units of the stiffness) when no contact number is asked for
+PRESSURE_4D = 1e-2
+#: bisection of the 4D pressure: bracket (z grows with p: 14.9 at 0.1, 29.2 at 1 for n = 128) and tolerance in z
+PRESSURE_BRACKET_4D = (1e-3, 3.0)
+Z_TOLERANCE = 0.1
 
-def systems(quick: bool, which: list[str], fcc_cells: int = 2):
+
+def contact_number(net) -> float:
+    """Mean contacts per grain, 2 M / N (every grain counted, rattlers included)."""
+    return 2.0 * net.n_contacts / net.n_grains
+
+
+def jammed_at_z(n: int, dim: int, z_target: float, seed: int = 1, max_steps: int = 30):
+    """A jammed packing whose contact number is within :data:`Z_TOLERANCE` of ``z_target``.
+
+    Bisection on log p over :data:`PRESSURE_BRACKET_4D`; z(p) is a step function (one contact
+    moves z by 2 / n), so the closest packing found is returned when no pressure hits the
+    tolerance. Returns the network and its pressure.
+    """
+    lo, hi = (np.log(p) for p in PRESSURE_BRACKET_4D)
+    best = None
+    for _ in range(max_steps):
+        p = float(np.exp(0.5 * (lo + hi)))
+        net = jammed(n, dim, pressure=p, seed=seed)
+        z = contact_number(net)
+        if best is None or abs(z - z_target) < abs(contact_number(best[0]) - z_target):
+            best = (net, p)
+        if abs(z - z_target) <= Z_TOLERANCE:
+            break
+        lo, hi = (np.log(p), hi) if z < z_target else (lo, np.log(p))
+    return best
+
+
+def systems(quick: bool, which: list[str], fcc_cells: int = 2, z4d: float | None = None):
     if "triangular" in which:
         yield "triangular", 2, build_model(triangular(6 if quick else 10))
     if "fcc" in which:
         yield "fcc", 3, build_model(fcc(fcc_cells))
     if "jammed4d" in which:
-        yield "jammed4d", 4, build_model(jammed(64 if quick else 128, 4, pressure=1e-2, seed=1))
+        n = 64 if quick else 128
+        if z4d is None:
+            net = jammed(n, 4, pressure=PRESSURE_4D, seed=1)
+        else:
+            net, p = jammed_at_z(n, 4, z4d)
+            print(f"jammed4d: pressure {p:.4g} gives z = {contact_number(net):.3f} (asked {z4d:g})", flush=True)
+        yield "jammed4d", 4, build_model(net)
 
 
 def widest_contact(model, candidates: int = 6) -> int:
@@ -99,6 +141,7 @@ def run_system(name: str, model, seeds: int, windows: int, draws: int, fit_min: 
     b = np.array([f["b"] for f in fits])
     b = b[np.isfinite(b)]
     summary = {"system": name, "contact": contact, "variables": int(model.n_vars),
+               "z": contact_number(model.network),
                "b_mean": float(b.mean()) if b.size else float("nan"),
                "b_sem": float(b.std(ddof=1) / np.sqrt(len(b))) if len(b) > 1 else float(fits[0]["b_fit_error"]),
                "fits": fits}
@@ -126,8 +169,11 @@ def plot(rows: list, summaries: list, path: str) -> None:
     fig.savefig(path, dpi=120)
 
 
-#: literature tail exponents (van Eerd et al. 2007) by dimension; none is claimed for 4D
-LITERATURE_B = {2: 2.0, 3: 1.7}
+#: literature tail exponents (van Eerd et al. 2007) by dimension: b, its quoted error (0 where none is
+#: quoted), and the contact number it was found at (None: any)
+LITERATURE_B = {2: (2.0, 0.0, None), 3: (1.7, 0.0, None), 4: (1.4, 0.1, 20.9)}
+#: a packing is compared with a z-specific literature exponent only this close to its z
+LITERATURE_Z_WINDOW = 0.5
 #: a fitted b "agrees" with the literature when within this many standard errors (over seeds)
 AGREE_SIGMAS = 2.0
 DIMENSIONS = {"triangular": 2, "fcc": 3, "jammed4d": 4}
@@ -146,7 +192,8 @@ def write_fits_csv(summaries: list, path: str) -> None:
 def claims_text(summaries: list, config: str) -> str:
     """claims.txt: fitted b +- standard error per system against van Eerd et al. 2007 (b ~ 2.0 in 2D, ~1.7 in 3D)."""
     lines = ["Claim (van Eerd, Ellenbroek, van Hecke, Snoeijer, Vlugt, PRE 75, 060302, 2007): in the force network",
-             "ensemble P(f) ~ exp(-c f^b) with b ~ 2.0 in 2D and b ~ 1.7 in 3D (faster than exponential).",
+             "ensemble P(f) ~ exp(-c f^b) with b ~ 2.0 in 2D, b ~ 1.7 in 3D and b = 1.4(1) in 4D at z ~ 20.9",
+             "(faster than exponential).",
              f"Run: {config}; umbrella sampling {sum(f['seconds'] for s in summaries for f in s['fits']):.0f} s in all",
              f"b: mean +- standard error over seeds (fit errors per seed in pf_tails_fits.csv); agreement = within "
              f"{AGREE_SIGMAS:g} standard errors."]
@@ -155,17 +202,24 @@ def claims_text(summaries: list, config: str) -> str:
         b, err = s["b_mean"], s["b_sem"]
         per_seed = ", ".join(f"{f['b']:.3f}" for f in s["fits"])
         fit_max = max(f["fit_range"][1] for f in s["fits"])
-        head = (f"  {s['system']} ({dim}D, {s['variables']} variables, contact {s['contact']}): b = {b:.3f} +- {err:.3f} "
+        z = s.get("z")
+        at_z = f", z = {z:.2f}" if z is not None else ""
+        head = (f"  {s['system']} ({dim}D{at_z}, {s['variables']} variables, contact {s['contact']}): b = {b:.3f} +- {err:.3f} "
                 f"(seeds: {per_seed}; fit over f/<f> in [{s['fits'][0]['fit_range'][0]:g}, {fit_max:.3g}])")
         lines.append(head)
-        ref = LITERATURE_B.get(dim)
+        ref, ref_err, ref_z = LITERATURE_B.get(dim, (None, 0.0, None))
+        if ref is not None and ref_z is not None and (z is None or abs(z - ref_z) > LITERATURE_Z_WINDOW):
+            lines.append(f"    the literature's {dim}D value (b = {ref:g}) is for z ~ {ref_z:g}, not this z: no comparison")
+            ref = None
         if ref is None:
-            lines.append(f"    no literature value claimed for {dim}D; b > 1: "
-                         f"{'faster than exponential' if b - AGREE_SIGMAS * err > 1 else 'NOT resolved above 1'}")
+            lines.append(f"    b > 1: {'faster than exponential' if b - AGREE_SIGMAS * err > 1 else 'NOT resolved above 1'}")
         else:
-            dev = (b - ref) / err if err > 0 else float("inf")
+            # both errors count where the literature quotes one
+            both = float(np.hypot(err, ref_err))
+            dev = (b - ref) / both if both > 0 else float("inf")
             verdict = "AGREES" if abs(dev) <= AGREE_SIGMAS else "DOES NOT AGREE"
-            lines.append(f"    literature b ~ {ref:g}: {verdict} ({dev:+.1f} standard errors)")
+            quoted = f"{ref:g} +- {ref_err:g}" if ref_err else f"~ {ref:g}"
+            lines.append(f"    literature b {quoted}: {verdict} ({dev:+.1f} standard errors)")
     return "\n".join(lines) + "\n"
 
 
@@ -191,6 +245,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="small systems, few windows and draws")
     ap.add_argument("--systems", default="triangular,fcc,jammed4d")
     ap.add_argument("--fcc-cells", type=int, default=2, help="fcc crystal of L^3 cubic cells, 4 L^3 grains (default 2)")
+    ap.add_argument("--z4d", type=float, default=None,
+                    help=f"contact number of the 4D packing (pressure by bisection; default pressure {PRESSURE_4D:g})")
     ap.add_argument("--seeds", type=int, default=None, help="independent runs per system (default 3; quick 2)")
     ap.add_argument("--windows", type=int, default=None, help="umbrella windows (default 20; quick 10)")
     ap.add_argument("--draws", type=int, default=None, help="draws per window (default 4000; quick 1000)")
@@ -203,15 +259,16 @@ def main() -> None:
     windows = args.windows or (10 if args.quick else 20)
     draws = args.draws or (1000 if args.quick else 4000)
     config = (f"{'quick' if args.quick else 'full'}: triangular L = {6 if args.quick else 10}, fcc L = {args.fcc_cells}, "
-              f"jammed 4D n = {64 if args.quick else 128}; {seeds} seeds, {windows} widest windows, {draws} draws "
-              f"per window; fit from f/<f> = {args.fit_min:g} to min({args.fit_max:g}, 0.6 f_max/<f>)")
+              f"jammed 4D n = {64 if args.quick else 128}"
+              f"{f' at z = {args.z4d:g}' if args.z4d is not None else ''}; {seeds} seeds, {windows} widest windows, "
+              f"{draws} draws per window; fit from f/<f> = {args.fit_min:g} to min({args.fit_max:g}, 0.6 f_max/<f>)")
     if args.report_only:
         report(args.out, config)
         return
     os.makedirs(args.out, exist_ok=True)
     start = time.perf_counter()
     summaries, rows = [], []
-    for name, dim, model in systems(args.quick, args.systems.split(","), args.fcc_cells):
+    for name, dim, model in systems(args.quick, args.systems.split(","), args.fcc_cells, args.z4d):
         print(f"{name} ({dim}D): {model.n_contacts} contacts", flush=True)
         s, r = run_system(name, model, seeds, windows, draws, args.fit_min, args.fit_max)
         summaries.append(s)
