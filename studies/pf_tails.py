@@ -48,7 +48,7 @@ from fneopt.scenes.jammed import jammed
 #: the 4D packing's pressure (in units of the stiffness) when no contact number is asked for
 PRESSURE_4D = 1e-2
 #: bisection of the 4D pressure: bracket (z grows with p: 14.9 at 0.1, 29.2 at 1 for n = 128) and tolerance in z
-PRESSURE_BRACKET_4D = (1e-3, 3.0)
+PRESSURE_BRACKET_4D = (1e-3, 1.0)
 Z_TOLERANCE = 0.1
 
 

@@ -174,3 +174,14 @@ def test_the_local_walk_overrelaxes_only_where_the_folded_ess_gains():
     pilot = res.rounding_choice["overrelax_pilot"]
     assert res.overrelax == 0 == pilot["chosen"]
     assert pilot["median_folded_ess_overrelax_16"] < pilot["median_folded_ess_overrelax_0"]
+
+
+def test_a_time_limit_spent_in_the_phases_adds_no_round():
+    """Where adapting used the time limit, the run returns the frozen walk's own draws (the last phase's)
+    instead of starting a round past the limit; the phases never start one that would end after it."""
+    model = build_model(jammed(60, 2, pressure=1e-2, seed=2), mu=0.3)
+    res = _quiet(model, seed=1, ess=1e6, time_limit=1e-3)
+    phases = res.rounding_choice["phases"]
+    assert len(phases) == 1 and res.rounding_choice["stop"] == "time"
+    assert res.steps == phases[0]["trajectories"]
+    assert res.w.shape[0] == res.n_chains * phases[0]["trajectories"]

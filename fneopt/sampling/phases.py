@@ -24,8 +24,8 @@ number below :data:`~fneopt.sampling.rounding.CONDITION_TARGET` or within
 :data:`~fneopt.sampling.rounding.NOISE_FACTOR` of what sampling noise alone gives), when a phase
 no longer raised the effective samples per second by :data:`RATE_GAIN`, when the draws asked for
 would take less time at the phase's rate than a further (twice as long) phase, after
-:data:`MAX_PHASES`, or when the time allowed for adapting has passed. The walk is then frozen: the last phase ran
-with the final map and length, so its draws come from the same Markov chain as every later draw
+:data:`MAX_PHASES`, or when the next phase would end after the time allowed for adapting. The walk
+is then frozen: the last phase ran with the final map and length, so its draws come from the same Markov chain as every later draw
 and are kept (the chain's burn-in is every earlier phase); the draws of earlier phases, made
 while the map changed, are discarded.
 """
@@ -131,7 +131,8 @@ def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: flo
     max_phases
         Largest number of phases.
     deadline
-        ``time.perf_counter()`` after which no new phase starts.
+        ``time.perf_counter()`` by which the phases should end: no phase starts that would end
+        after it at the last phase's speed (the first phase always runs).
     ess
         The effective samples the run is after (per variable), if known: adapting stops once the
         rest would take less time at the current rate than another phase.
@@ -185,8 +186,8 @@ def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: flo
             stop = "enough"
         elif len(records) >= max_phases:
             stop = "max phases"
-        elif deadline is not None and time.perf_counter() >= deadline:
-            stop = "time"
+        elif deadline is not None and time.perf_counter() + 2.0 * seconds >= deadline:
+            stop = "time"          # the next phase, twice as long, would end after the deadline
         elif max_trajectories is not None and discarded + 3 * n > max_trajectories:
             stop = "budget"
         elif not (np.isfinite(tr) and tr > 0):

@@ -555,9 +555,12 @@ def sample(
 
     t = time.perf_counter()
     initial = None
+    phase_seconds_per_step = None
     if adapted is not None:
         walker, state = adapted.walker, adapted.state
         initial = adapted.draws[:, ::thin] if thin > 1 else adapted.draws
+        last = adapted.phases[-1]
+        phase_seconds_per_step = last.seconds / max(last.trajectories, 1)
     elif local:
         walker = SparseHitAndRun(poly, threads=threads, reflect=reflect)
         state = walker.start(w_start)
@@ -586,7 +589,7 @@ def sample(
         deadline = None if time_limit is None else t0 + float(time_limit)
         w, thin, steps, diag, diag_seconds = _run_to_ess(poly, walker, state, rng, float(ess), per_chain, thin,
                                                         max_samples or MAX_SAMPLES, rhat_limit, progress, deadline,
-                                                        initial)
+                                                        initial, phase_seconds_per_step)
         lengths = [w.shape[1]] * chains
         timings["sampling"] = time.perf_counter() - t - diag_seconds
     timings["diagnostics"] = diag_seconds
@@ -604,13 +607,16 @@ def sample(
 def _run_to_ess(poly: ReducedPolytope | LocalPolytope, walker: HitAndRun | SparseHitAndRun | BilliardWalk, state,
                 rng: np.random.Generator, target: float, per_chain: int, thin: int, max_samples: int,
                 rhat_limit: float, progress: Callable[[float, str], None] | None, deadline: float | None = None,
-                initial: np.ndarray | None = None) -> tuple[np.ndarray, int, int, Diagnostics, float]:
+                initial: np.ndarray | None = None, seconds_per_step: float | None = None
+                ) -> tuple[np.ndarray, int, int, Diagnostics, float]:
     """Grow the run in rounds until min ESS (bulk and folded) >= ``target`` and max R-hat < ``rhat_limit``
     (or ``max_samples`` draws, or the ``deadline`` of ``time.perf_counter()`` passed).
 
     ``initial`` (chains, draws, dim): draws of the same walk already made (at thinning ``thin``),
-    which the run continues. Returns the draws (chains, draws, dim), the final thinning, steps per
-    chain, the diagnostics and the seconds spent in them.
+    which the run continues; ``seconds_per_step``: the walk's measured time per step of every
+    chain, if known (the billiard phases'), so that even the first round keeps the ``deadline``.
+    Returns the draws (chains, draws, dim), the final thinning, steps per chain, the diagnostics
+    and the seconds spent in them.
     """
     chains = state.w.shape[0]
     base_thin = thin
@@ -623,13 +629,13 @@ def _run_to_ess(poly: ReducedPolytope | LocalPolytope, walker: HitAndRun | Spars
         diag0 = _diagnose(poly, w, rhat_limit, target)
         diag_seconds0 = time.perf_counter() - td
         min0 = diag0.min_ess if np.isfinite(diag0.min_ess) else 0.0
-        if min0 >= target and diag0.max_rhat < rhat_limit:
+        if (min0 >= target and diag0.max_rhat < rhat_limit) or (deadline is not None
+                                                                and time.perf_counter() >= deadline):
             return w, thin, steps, diag0, diag_seconds0
         growth = min(max(target / max(min0, 1.0) * 1.2, 1.25), MAX_GROWTH)
         per_chain = max(int(np.ceil(w.shape[1] * (growth - 1.0))), 4)
     diag_seconds = diag_seconds0 if initial is not None and w.shape[1] >= MIN_DRAWS else 0.0
     new = per_chain
-    seconds_per_step = None
     while True:
         n_steps = min(new * thin, max_steps - steps)
         if deadline is not None and seconds_per_step is not None:
