@@ -100,6 +100,9 @@ class BoundsResult:
         What was asked (contacts, region, components, sample) and how many contacts it selected.
     sampled
         <eta> with its confidence interval when a random sample of contacts was asked.
+    mins_skipped
+        Of ``mins_proven``, the minima queued for their own solve and left out because a network solved
+        meanwhile (another minimum's) showed them at ~0 (thread pools; dask submits every chunk at once).
     """
 
     table: pd.DataFrame
@@ -127,6 +130,7 @@ class BoundsResult:
     chunks_written: int
     selection: dict[str, Any]
     sampled: sampled_mod.SampledEta | None = None
+    mins_skipped: int = 0
 
     def for_component(self, component: str = "n") -> pd.DataFrame:
         """Rows of one component, indexed by contact id."""
@@ -147,6 +151,7 @@ class BoundsResult:
             "eta_mean": self.eta_mean, "eta_mean_by_component": self.eta_mean_by_component,
             "normalisation": self.normalisation, "undefined_eta": self.undefined_eta,
             "n_solves": self.total_solves, "n_solves_by_path": dict(self.n_solves), "mins_proven": self.mins_proven,
+            "mins_skipped": self.mins_skipped,
             "residuals": self.residuals.as_dict(), "max_residual": self.residuals.max,
             "seconds": self.seconds, "setup_seconds": self.setup_seconds,
             "backend": self.backend, "paths": list(self.paths), "box": self.box,
@@ -270,6 +275,7 @@ def bounds(
         chunks_loaded=store.loaded if store else 0, chunks_written=store.written if store else 0,
         selection=selection.describe(model, rows, names),
         sampled=sampled_mod.estimate(table, m, pilot_table, eta_error) if sample is not None else None,
+        mins_skipped=sweep.mins_skipped,
     )
 
 
@@ -371,6 +377,7 @@ class _Sweep:
         self.deferred: list[tuple[int, int, np.ndarray, np.ndarray]] = []
         self.zero_tol = min(EXACT_ZERO_TOL, self.error) if self.exact else self.error
         self.mins_proven = 0
+        self.mins_skipped = 0
 
     def table(self, rows: np.ndarray, names: tuple[str, ...], error_force: float,
               rattlers: np.ndarray | None) -> pd.DataFrame:
@@ -455,8 +462,9 @@ class _Sweep:
             if bar is not None:
                 bar.update(int(normal.sum()) - len(pending))
             pending = self._aggregate(solver, pending, bar)
-            # 3. the remaining minima
-            for chunk in run([(k, -1) for k in pending], Stage("minima", fn_max=fn_max)):
+            # 3. the remaining minima; one whose contact a network solved meanwhile shows at ~0 is proven by it
+            # and skipped (the FVA trick, as in phase 2)
+            for chunk in run([(k, -1) for k in pending], Stage("minima", fn_max=fn_max), skip=self._proven_min):
                 self._absorb(chunk)
         for c in cols[normal]:
             if self.path_of["min"][c] == "":
@@ -464,6 +472,12 @@ class _Sweep:
                 self.mins_proven += 1
         if bar is not None:
             bar.close()
+
+    def _proven_min(self, col: int, sense: int) -> bool:
+        """Whether a queued minimum is already proven by a network at ~0 (counted in ``mins_skipped``)."""
+        proven = sense < 0 and bool(self.attained_fn_min[col] <= self.zero_tol)
+        self.mins_skipped += int(proven)
+        return proven
 
     def _aggregate(self, solver, pending: list[int], bar) -> list[int]:
         """2. Aggregate minima: one solve that drives every still-unproven normal force down at once."""

@@ -66,7 +66,13 @@ def solve_chunk(solver: ObjectiveSolver, cols: np.ndarray, senses: np.ndarray, s
 @contextmanager
 def chunk_runner(model, cert: Certifier, settings: PathSettings, n_workers: int, scheduler: str | None,
                  use_dask: bool, store, bar, chunk_size: int):
-    """A function ``run(objectives, stage)`` that yields finished chunks (from the checkpoint or solved)."""
+    """A function ``run(objectives, stage, skip=None)`` that yields finished chunks (from the checkpoint or solved).
+
+    ``skip(col, sense)``: asked (thread pools only) for every objective of a chunk just before it is handed to a
+    worker; objectives it answers True for are left out (a chunk left empty is not solved, nor yielded). It sees
+    what the chunks finished so far proved, which a list fixed before the run cannot (a network of one minimum
+    that shows another at ~0).
+    """
 
     def todo_and_done(objectives, stage):
         """Chunks already in the checkpoint, and (key, cols, senses) of those still to solve."""
@@ -97,10 +103,10 @@ def chunk_runner(model, cert: Certifier, settings: PathSettings, n_workers: int,
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(1):
-        yield from _runners(model, cert, settings, n_workers, scheduler, use_dask, todo_and_done, finished)
+        yield from _runners(model, cert, settings, n_workers, scheduler, use_dask, todo_and_done, finished, bar)
 
 
-def _runners(model, cert, settings, n_workers, scheduler, use_dask, todo_and_done, finished):
+def _runners(model, cert, settings, n_workers, scheduler, use_dask, todo_and_done, finished, bar=None):
     """The dask or the thread-pool ``run`` of :func:`chunk_runner` (a generator yielding it once)."""
     if scheduler is not None or use_dask:
         from fneopt.scan import dask_client
@@ -109,7 +115,7 @@ def _runners(model, cert, settings, n_workers, scheduler, use_dask, todo_and_don
             [model_f] = client.scatter([model], broadcast=True)
             [interior_f] = client.scatter([cert.interior], broadcast=True)
 
-            def run(objectives, stage):
+            def run(objectives, stage, skip=None):  # skip: every chunk is submitted at once here
                 from dask.distributed import as_completed
 
                 done, todo = todo_and_done(objectives, stage)
@@ -134,24 +140,36 @@ def _runners(model, cert, settings, n_workers, scheduler, use_dask, todo_and_don
         def submit(cols, senses, stage):
             return pool.submit(lambda: solve_chunk(solver(), cols, senses, stage))
 
-        def run(objectives, stage):
+        def run(objectives, stage, skip=None):
             done, todo = todo_and_done(objectives, stage)
             yield from done
             queue = iter(todo)
             futures = {}
+
+            def submit_next() -> bool:
+                """Hand the next chunk with something left to solve to a worker; False when none is left."""
+                for key, cols, senses in queue:
+                    if skip is not None:
+                        keep = np.array([not skip(int(c), int(s)) for c, s in zip(cols, senses)], dtype=bool)
+                        if bar is not None and not keep.all():
+                            bar.update(int(np.sum(~keep)))
+                        if not keep.any():
+                            continue
+                        cols, senses = cols[keep], senses[keep]  # stored under the full chunk's key: a resumed
+                        # run finds other columns there and solves it again (never a wrong answer)
+                    futures[submit(cols, senses, stage)] = key
+                    return True
+                return False
+
             # keep two chunks per worker in flight: dynamic balancing without a long queue
-            for key, cols, senses in queue:
-                futures[submit(cols, senses, stage)] = key
-                if len(futures) >= 2 * n_workers:
-                    break
+            while len(futures) < 2 * n_workers and submit_next():
+                pass
             while futures:
                 ready, _ = wait(futures, return_when=FIRST_COMPLETED)
                 for future in ready:
                     key = futures.pop(future)
                     yield finished(key, future.result())
-                    nxt = next(queue, None)
-                    if nxt is not None:
-                        futures[submit(nxt[1], nxt[2], stage)] = nxt[0]
+                    submit_next()
 
         yield run
 
