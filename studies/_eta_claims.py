@@ -102,12 +102,17 @@ def _rests_on(r: pd.DataFrame, name: str) -> str:
 
 
 def _short_chains(r: pd.DataFrame) -> str:
-    """Where a chain missed its targets: there eta_1 / eta_2 are low estimates (a chain that starts at the centre
-    and has not mixed underestimates the spread)."""
-    ok = r["sampler_ok"].astype(bool).groupby(r["mu"]).all()
-    short = [mu for mu, good in ok.items() if not good]
-    return (f"; chains short of their targets at mu = {', '.join(f'{m:g}' for m in short)}, where the values are "
-            "low estimates (an unmixed chain from the centre underestimates the spread)") if short else ""
+    """Where chains ran and missed their targets, and where none ran yet at them: either way those packings
+    are left out of eta_1 / eta_2 (a chain that starts at the centre and has not mixed underestimates the
+    spread), so a mu with none left has no value."""
+    pending = r["sampler"].fillna("").astype(str).str.startswith(NOT_RUN_YET)
+    short = r[~r["sampler_ok"].astype(bool) & ~pending]
+    parts = []
+    if len(short):
+        parts.append(f"chains short of their targets left out at mu = {', '.join(f'{m:g}' for m in sorted(set(short['mu'])))}")
+    if pending.any():
+        parts.append(f"no chains yet at mu = {', '.join(f'{m:g}' for m in sorted(set(r.loc[pending, 'mu'])))}")
+    return "".join(f"; {p}" for p in parts)
 
 
 def _dimension(s: pd.DataFrame, r: pd.DataFrame, dim: int, grid: Sequence[float], rng: np.random.Generator,
