@@ -16,7 +16,7 @@ since moving by ``B u`` changes ``||F x||`` by at most ``r ||F B||_2`` and ``c^T
 ``r ||B^T c||``. So with cones the radius is a lower bound of the true inscribed radius.
 
 The optimisation is posed in the full space (sparse rows, one extra variable ``r``) and solved
-by a backend (HiGHS for LPs, Clarabel with cones): only the projected row norms need the hull
+by a backend (HiGHS for small LPs, Clarabel for large ones and cones): only the projected row norms need the hull
 basis, which keeps the route open to sparse problems. Implicit equalities (e.g. contacts that can
 only carry zero force) are found and imposed first; otherwise the radius would be 0.
 
@@ -129,8 +129,9 @@ def chebyshev_center(target: Target, *, solver: str = "auto", options: SolverOpt
     target
         A :class:`~fneopt.model.ForceModel` or a plain :class:`~fneopt.solve.ConicProblem`.
     solver
-        Backend for the implicit-equality search and the centre (``auto``: HiGHS for LPs, whose
-        vertices are exact to rounding, Clarabel with cones).
+        Backend for the implicit-equality search and the centre (``auto``: the search by Clarabel,
+        :func:`fneopt.polytope.find_implicit_equalities`; the centre by HiGHS for LPs below
+        :data:`CLARABEL_CENTRE_FROM` variables, whose vertices are exact to rounding, else by Clarabel).
     options
         Solver options.
     reduced
@@ -175,6 +176,7 @@ def chebyshev_center(target: Target, *, solver: str = "auto", options: SolverOpt
     scaled = column_scaled(problem, D, form.mu / t if K else form.mu)
     cost = np.zeros(n + 1 + K)
     cost[r_col] = -1.0
+    solver = centre_solver(solver, n)
     try:
         sol, backend_name = solve_with_fallback(scaled, cost, solver, options)  # INACCURATE: re-solved elsewhere
     except SolverError:
@@ -203,6 +205,18 @@ def chebyshev_center(target: Target, *, solver: str = "auto", options: SolverOpt
 def _reduced_in_metric(poly: ReducedPolytope, x: np.ndarray, D: np.ndarray) -> np.ndarray:
     """Hull coordinates ``w`` minimising ``||(x0 + B w - x) / D||`` (least squares by QR, not normal equations)."""
     return scipy.linalg.lstsq(poly.basis / D[:, None], (x - poly.x0) / D, check_finite=False)[0]
+
+
+#: ``auto`` solves the centre's LP with Clarabel from this many variables (HiGHS below: exact vertices, the thin
+#: hard cases tuned on it). The 1249-contact frame (2492 variables), CPU seconds: exact ensemble HiGHS 13.4,
+#: Clarabel 5.3; soft ensemble (--max-imbalance 10%, a 2494-dimensional hull) HiGHS 48, Clarabel 6
+CLARABEL_CENTRE_FROM = 2000
+
+
+def centre_solver(solver: str, n_vars: int) -> str:
+    """The backend of the centre's LP: ``solver``, or for ``auto`` Clarabel on LPs of :data:`CLARABEL_CENTRE_FROM`
+    variables or more (cones go to Clarabel anyway), HiGHS's simplex below."""
+    return "clarabel" if solver.lower() == "auto" and n_vars >= CLARABEL_CENTRE_FROM else solver
 
 
 #: a 0-dimensional hull's point is accepted with every row violated by at most this (times max(1, |x|))

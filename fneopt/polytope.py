@@ -69,6 +69,8 @@ IMPLICIT_THRESHOLD = 0.5
 #: implicit-equality check: a candidate row or cone whose slack reaches this (times the point's
 #: largest |x|, at least 1) on the feasible set itself is not implicit
 CONFIRM_SLACK = 1e-7
+#: backend of the implicit-equality search (and its confirmation) for ``solver="auto"``
+SEARCH_SOLVER = "clarabel"
 #: relative tolerance (times the largest |R_ii|, times max(shape)) of the rank decision in the QR
 RANK_RTOL = 1.0
 
@@ -127,7 +129,11 @@ def find_implicit_equalities(form: LinearForm, solver: str = "auto", options: So
     cost = np.zeros(problem.lb.size)
     cost[n:n + m + K] = -1.0
     try:
-        sol, _ = solve_with_fallback(problem, cost, solver, options)
+        # ``auto`` searches with Clarabel (HiGHS takes what it leaves inaccurate): the slacks only need telling
+        # from 0 and 1, and candidates are confirmed below. HiGHS's cold simplex stalled on the homogenised LP of
+        # soft ensembles (1249-contact frame at --max-imbalance 10%: 9432 columns, 6937 rows, dual simplex past
+        # 300 s, primal 8.4 s CPU, Clarabel 0.3 s)
+        sol, _ = solve_with_fallback(problem, cost, SEARCH_SOLVER if solver.lower() == "auto" else solver, options)
     except InfeasibleError as exc:
         if not exc.rows:  # Clarabel proves emptiness without naming rows: a HiGHS Farkas ray names them
             _raise_if_empty(original)
@@ -253,7 +259,7 @@ def confirm_implicit(problem: ConicProblem, form: LinearForm, rows: np.ndarray, 
         cost[n + rows] = -1.0
         cost[n + m + tight] = -1.0
         sol, _ = solve_with_fallback(dataclasses.replace(problem, lb=lb, ub=ub), cost,
-                                     "clarabel" if solver.lower() == "auto" else solver, options)
+                                     SEARCH_SOLVER if solver.lower() == "auto" else solver, options)
         if sol.status is not Status.OPTIMAL:
             break
         limit = CONFIRM_SLACK * max(1.0, float(np.max(np.abs(sol.x[:n]), initial=0.0)))

@@ -116,8 +116,8 @@ def force_space(model: ForceModel, implicit: bool = True, solver: str = "auto") 
     implicit
         Find the implicit equalities (one optimisation); ``False`` skips them.
     solver
-        Backend of that optimisation (:func:`fneopt.polytope.pick_backend`; ``auto``: HiGHS for
-        LPs, Clarabel with cones; an LP-only backend refuses cones).
+        Backend of that optimisation (``auto``: Clarabel, HiGHS where it stops short,
+        :func:`fneopt.polytope.find_implicit_equalities`; an LP-only backend refuses cones).
 
     Returns
     -------
