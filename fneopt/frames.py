@@ -276,10 +276,10 @@ def smallest_imbalance(network: Network, *, mu: float | None = None, wall_loads:
     import dataclasses
     import time
 
-    import highspy
     import scipy.sparse as sp
 
     from fneopt.errors import InfeasibleError, SolverError, VerificationError
+    from fneopt.solve import ConicProblem, SolverOptions, Status, get_backend
 
     if mu and network.dim == 3 and (cone is None or cone.kind == "exact"):
         raise ModelError("--max-imbalance auto solves LPs: 3D friction needs a pyramid (--cone inscribed-K)")
@@ -304,27 +304,14 @@ def smallest_imbalance(network: Network, *, mu: float | None = None, wall_loads:
         violated[cols[cols < model.n_contacts]] = True
 
     n = model.n_vars
-    G = sp.hstack([model.G, sp.csr_matrix(-soft.astype(float)[:, None])], format="csr")
-    A = sp.vstack([sp.hstack([model.A_eq, sp.csr_matrix((model.A_eq.shape[0], 1))]), G], format="csc")
-    h = highspy.Highs()
-    h.setOptionValue("output_flag", False)
-    h.setOptionValue("threads", 1)
-    inf = highspy.kHighsInf
-    lp = highspy.HighsLp()
-    lp.num_col_, lp.num_row_ = n + 1, A.shape[0]
-    cost = np.zeros(n + 1)
-    cost[-1] = 1.0
-    lp.col_cost_ = cost
-    lower = np.append(np.where(np.isfinite(model.lb), model.lb, -inf), 0.0)
-    upper = np.append(np.where(np.isfinite(model.ub), model.ub, inf), inf)
-    lp.col_lower_, lp.col_upper_ = lower, upper
-    lp.row_lower_ = np.concatenate([model.b_eq, np.full(G.shape[0], -inf)])
-    lp.row_upper_ = np.concatenate([model.b_eq, model.h])
-    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-    lp.a_matrix_.start_ = A.indptr.astype(np.int32)
-    lp.a_matrix_.index_ = A.indices.astype(np.int32)
-    lp.a_matrix_.value_ = A.data.astype(float)
-    h.passModel(lp)
+    # the soft model with S as one more column: soft rows row x - S <= b, the others as they are
+    lower = np.append(model.lb, 0.0)
+    upper = np.append(model.ub, np.inf)
+    problem = ConicProblem(A_eq=sp.hstack([model.A_eq, sp.csr_matrix((model.A_eq.shape[0], 1))], format="csr"),
+                           b_eq=np.asarray(model.b_eq, dtype=float),
+                           G=sp.hstack([model.G, sp.csr_matrix(-soft.astype(float)[:, None])], format="csr"),
+                           h=np.asarray(model.h, dtype=float), lb=lower, ub=upper)
+    session = get_backend("highs").open(problem, SolverOptions())  # hot-started: only costs and bounds change
     names = [f"contact {int(c)} {comp}" for comp in model.component_names for c in model.network.contact_id]
     per: dict[str, float] = {}
     outside: list[str] = []
@@ -342,22 +329,21 @@ def smallest_imbalance(network: Network, *, mu: float | None = None, wall_loads:
             c[-1] = 1.0
         else:
             c[:n] = cost
-        h.changeColsCost(n + 1, np.arange(n + 1, dtype=np.int32), c)
         if k is not None:
-            h.changeColBounds(k, float(x0[k]), float(x0[k]))
+            session.change_bounds(k, x0[k], x0[k])
         if s_fixed is not None:
-            h.changeColBounds(n, float(s_fixed), float(s_fixed))
-        h.run()
-        status = h.getModelStatus()
+            session.change_bounds(n, s_fixed, s_fixed)
+        out = session.minimize(c)
         if k is not None:
-            h.changeColBounds(k, float(lower[k]), float(upper[k]))
+            session.change_bounds(k, lower[k], upper[k])
         if s_fixed is not None:
-            h.changeColBounds(n, 0.0, inf)
-        if status == highspy.HighsModelStatus.kInfeasible:
+            session.change_bounds(n, 0.0, np.inf)
+        if out.status is Status.INFEASIBLE:
             return None
-        if status != highspy.HighsModelStatus.kOptimal:
-            raise SolverError(f"the smallest allowance of {what}: HiGHS ended {h.modelStatusToString(status)}")
-        x = np.asarray(h.getSolution().col_value, dtype=float)
+        if out.status is not Status.OPTIMAL or out.x is None:
+            raise SolverError("highs", out.status.value, f"the smallest allowance of {what}: HiGHS ended "
+                              f"{out.raw_status}")
+        x = np.asarray(out.x, dtype=float)
         x[-1] = max(float(x[-1]), 0.0)
         # the point, checked on the rows themselves: soft rows within S, the others exactly, x_k at its value
         rows = model.G @ x[:n] - model.h - np.where(soft, x[-1], 0.0)

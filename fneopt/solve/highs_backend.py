@@ -223,6 +223,14 @@ class HighsSession(Session):
         basic = int(self._highspy.HighsBasisStatus.kBasic)
         return np.flatnonzero(rows != basic), np.flatnonzero((cols != basic) & np.isfinite(self.model.lb))
 
+    def change_bounds(self, cols: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
+        """Change the bounds of columns in place (``inf`` where unbounded); the basis is kept for the next hot start."""
+        cols = np.atleast_1d(np.asarray(cols, dtype=np.int32))
+        inf = self._highspy.kHighsInf
+        lo = np.broadcast_to(np.asarray(lower, dtype=float), cols.shape)
+        hi = np.broadcast_to(np.asarray(upper, dtype=float), cols.shape)
+        self._h.changeColsBounds(cols.size, cols, np.where(np.isfinite(lo), lo, -inf), np.where(np.isfinite(hi), hi, inf))
+
     def change_coefficients(self, rows: np.ndarray, col: int, values: np.ndarray) -> None:
         """Change matrix entries of one column in place; the basis is kept for the next hot start."""
         for r, v in zip(rows, values):
