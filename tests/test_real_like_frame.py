@@ -13,23 +13,17 @@ import json
 
 import numpy as np
 import pytest
-from photoelastic_files import jammed_box, write_real_like_frame
+from conftest import FRAME_MU
 
 from fneopt.cli import main
 from fneopt.io import load_network
 
-MU = "0.3"
+MU = FRAME_MU
 
 
 @pytest.fixture(scope="module")
-def frame(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("frame")
-    pos, rad, pairs, forces, _ = jammed_box(535, seed=0)
-    particles, contacts = write_real_like_frame(folder, pos, rad, pairs, forces, seed=0)
-    net = folder / "net.json"
-    assert main(["import", "photoelastic", "--particles", str(particles), "--contacts", str(contacts), "--mu", MU,
-                 "--out", str(net)]) == 0
-    return folder, net
+def frame(real_like_frame):
+    return real_like_frame
 
 
 def _json(capsys, argv):
