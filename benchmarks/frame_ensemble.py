@@ -17,7 +17,7 @@ measured fn) and ``frame_balanced_intervals.png`` (fn intervals of the inferred 
 against the measured fn). ``--bounds-sample K`` bounds K random contacts instead of all (quicker).
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/frame_ensemble.py --out OUT [--n 535] [--soft 10%]``.
-Times are wall seconds of this run (the machine's load shows in them); the second column is the exit status.
+Times are wall seconds of this run, each with the load average before it; then the exit status.
 """
 
 from __future__ import annotations
@@ -25,17 +25,11 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
-import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
-from photoelastic_files import jammed_box, write_real_like_frame  # noqa: E402
+from frame_setup import run_commands, write_frame
 
 
 def main() -> None:
@@ -54,9 +48,7 @@ def main() -> None:
 
     args.out.mkdir(parents=True, exist_ok=True)
     folder = Path(tempfile.mkdtemp(prefix="fneopt-frame-"))
-    pos, rad, pairs, forces, _ = jammed_box(args.n, seed=args.seed)
-    write_real_like_frame(folder, pos, rad, pairs, forces, seed=args.seed)
-    fneopt = shutil.which("fneopt") or str(Path(sys.executable).with_name("fneopt"))
+    write_frame(folder, args.n, args.seed)
     mu = ["--mu", args.mu]
     some = [] if args.bounds_sample is None else ["--sample", str(args.bounds_sample), "--seed", "1"]
     commands = [
@@ -72,22 +64,7 @@ def main() -> None:
         ["sample", "balanced.json", *mu, "--wall-load", "balanced", "--n", "400", "--seed", "1", "--out",
          "samples.npz", "--no-progress"],
     ]
-    timings = []
-    print(f"{'seconds':>8}  {'exit':>4}  command / last line of its output")
-    for argv in commands:
-        t0 = time.perf_counter()
-        run = subprocess.run([fneopt, *argv], cwd=folder, capture_output=True, text=True)
-        seconds = time.perf_counter() - t0
-        text = (run.stdout + run.stderr).strip()
-        last = text.splitlines()[-1] if text else ""
-        doc = None
-        if "--json" in argv and run.returncode == 0:
-            doc = json.loads(run.stdout)
-            last = {k: doc.get(k) for k in ("status", "smallest_imbalance", "error", "worst_width", "mean_force")
-                    if k in doc}
-        print(f"{seconds:8.2f}  {run.returncode:4d}  fneopt {' '.join(argv)}\n{'':16}{last}")
-        timings.append({"command": "fneopt " + " ".join(argv), "seconds": seconds, "exit": run.returncode,
-                        "result": doc if doc is not None else last})
+    timings = run_commands(folder, commands)
     (args.out / "frame_ensemble.json").write_text(json.dumps(timings, indent=1, default=str))
 
     net = load_network(folder / "net.json")

@@ -10,22 +10,18 @@ in this order: import, check, infer (exact: refused, exit 3), infer --sigma-bala
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/photoelastic_frame.py [--n 535] [--seed 0] [--sample 8]``;
 on a real frame instead: ``--particles P.csv --contacts C.csv [--frame K]`` (the same commands on those files).
-Times are wall seconds of this run (the machine's load shows in them); the last column is the exit status.
+Times are wall seconds of this run, each with the load average before it; then the exit status.
 """
 
 from __future__ import annotations
 
 import argparse
 import shutil
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
-from photoelastic_files import jammed_box, write_real_like_frame  # noqa: E402
+from frame_setup import run_commands, write_frame
 
 
 def main() -> None:
@@ -47,11 +43,9 @@ def main() -> None:
         shutil.copyfile(args.contacts, folder / "contacts.csv")
         print(f"frame: {args.particles} and {args.contacts}, copied to {folder}")
     else:
-        pos, rad, pairs, forces, _ = jammed_box(args.n, seed=args.seed)
-        write_real_like_frame(folder, pos, rad, pairs, forces, seed=args.seed)
+        write_frame(folder, args.n, args.seed)
         print(f"frame: {args.n} disks, written in {time.perf_counter() - start:.1f} s to {folder}")
     frame = ["--frame", args.frame] if args.frame is not None else []
-    fneopt = shutil.which("fneopt") or str(Path(sys.executable).with_name("fneopt"))
     mu = ["--mu", args.mu]
     commands = [
         ["import", "photoelastic", "--particles", "particles.csv", "--contacts", "contacts.csv", *frame, *mu,
@@ -64,13 +58,7 @@ def main() -> None:
         ["center", "balanced.json", *mu, "--wall-load", "measured"],
         ["bounds", "balanced.json", *mu, "--wall-load", "measured", "--sample", str(args.sample), "--seed", "1"],
     ]
-    print(f"{'seconds':>8}  {'exit':>4}  command / last line of its output")
-    for argv in commands:
-        t0 = time.perf_counter()
-        run = subprocess.run([fneopt, *argv], cwd=folder, capture_output=True, text=True)
-        seconds = time.perf_counter() - t0
-        lines = (run.stdout + run.stderr).strip().splitlines()
-        print(f"{seconds:8.2f}  {run.returncode:4d}  fneopt {' '.join(argv)}\n{'':16}{lines[-1] if lines else ''}")
+    run_commands(folder, commands)
     shutil.rmtree(folder)
 
 
