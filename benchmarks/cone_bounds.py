@@ -6,8 +6,9 @@ Two parts, one process:
   K // 2 minima of normal forces (random contacts, seed 0) through one worker's
   :class:`fneopt.sweep.paths.ObjectiveSolver`, certified to 1e-6 <f>, on the old Clarabel settings (static
   regularisation 1e-8, the cone axes' ``fn >= 0`` rows kept: an objective that ends AlmostSolved is solved a
-  second time by the retry) and on the current ones (:data:`fneopt.solve.clarabel_backend.CONE_REGULARIZATION`,
-  :data:`~fneopt.solve.clarabel_backend.DROP_IMPLIED`). Printed: seconds per objective, Clarabel solves behind
+  second time by the retry; iterative refinement on) and on the current ones
+  (:data:`fneopt.solve.clarabel_backend.CONE_REGULARIZATION`, :data:`~fneopt.solve.clarabel_backend.DROP_IMPLIED`,
+  :data:`fneopt.sweep.paths.CONE_REFINEMENT`). Printed: seconds per objective, Clarabel solves behind
   them (the retry included: ``solves``), the widest certified interval.
 - **the sweep**: ``fneopt.bounds(model, components=..., workers=W)`` as ``fneopt bounds
   data/lammps_3d_n500_mu0.5.json --mu 0.5 --stress measured --components n`` runs it: status, worst width,
@@ -33,13 +34,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bounds import make_case  # noqa: E402
 
 import fneopt.solve.clarabel_backend as cb  # noqa: E402
+import fneopt.sweep.paths as paths_mod  # noqa: E402
 from fneopt.sweep import bounds  # noqa: E402
 from fneopt.sweep.paths import ObjectiveSolver, PathSettings, route  # noqa: E402
 from fneopt.sweep.repair import Certifier  # noqa: E402
 
-#: the Clarabel settings of cone programs before issue 36 (regularisation, drop the implied rows)
-OLD = (1e-8, False)
-NEW = (cb.CONE_REGULARIZATION, cb.DROP_IMPLIED)
+#: the Clarabel settings of cone programs before issue 36 (regularisation, drop the implied rows, refinement)
+OLD = (1e-8, False, True)
+NEW = (cb.CONE_REGULARIZATION, cb.DROP_IMPLIED, paths_mod.CONE_REFINEMENT)
+
+
+def use(settings) -> None:
+    cb.CONE_REGULARIZATION, cb.DROP_IMPLIED, paths_mod.CONE_REFINEMENT = settings
 
 
 def load() -> str:
@@ -69,7 +75,7 @@ class CountingSolves:
 
 def per_objective(model, cert, objectives, settings_pair, error) -> tuple[float, int, float]:
     """Seconds per objective, Clarabel solves and the widest certified interval (<f>) on these settings."""
-    cb.CONE_REGULARIZATION, cb.DROP_IMPLIED = settings_pair
+    use(settings_pair)
     try:
         m = model.n_contacts
         mean = float(np.mean(cert.interior.x[:m]))
@@ -84,7 +90,7 @@ def per_objective(model, cert, objectives, settings_pair, error) -> tuple[float,
             seconds = time.perf_counter() - start
         return seconds / len(objectives), count.calls, float(max(widths))
     finally:
-        cb.CONE_REGULARIZATION, cb.DROP_IMPLIED = NEW
+        use(NEW)
 
 
 def main() -> None:

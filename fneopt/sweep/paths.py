@@ -40,7 +40,6 @@ import numpy as np
 from fneopt.errors import FneoptError, ModelError, SolverError
 from fneopt.model import ForceModel, Residuals
 from fneopt.solve import SolverOptions, Status, get_backend
-from fneopt.solve.clarabel_backend import SPLIT_MU, split_map
 from fneopt.solve.scaled import open_session
 from fneopt.solve.verified import infeasible_error
 from fneopt.sweep.repair import Certifier
@@ -51,6 +50,10 @@ IPM_TOLERANCE_FACTOR = 5000.0
 IPM_TOLERANCE_RANGE = (1e-12, 1e-5)
 #: the ``ipm-tight`` path's tolerance is the first one divided by this
 TIGHT_FACTOR = 100.0
+#: Clarabel's iterative refinement on the ``ipm`` path of cone programs (the tight path keeps it). Off: the 3D
+#: LAMMPS 500-sphere packing at mu = 0.5 took the same iterations to the same certified widths (3.4e-7 against
+#: 3.3e-7 <f> on 8 objectives) in 2.2-2.4 s per objective against 3.1-3.9 s (same run, load ~11 on 2 cores)
+CONE_REFINEMENT = False
 #: a too-wide ``ipm`` answer scales the tolerance by this times error / width (the width is noisy in it)
 RETUNE_MARGIN = 0.3
 #: OSQP's eps on the ``admm`` path unless ``SolverOptions.tolerance`` says otherwise
@@ -146,14 +149,6 @@ def ipm_tolerance(error_scaled: float) -> float:
     return float(np.clip(error_scaled / IPM_TOLERANCE_FACTOR, lo, hi))
 
 
-def _split_solved(model: ForceModel, options: SolverOptions) -> bool:
-    """Whether Clarabel solves ``model`` in the split variables ``p, q >= 0`` of 2D friction (its LP has no rows
-    but the balance: :func:`fneopt.solve.clarabel_backend.split_map`)."""
-    if options.formulation == "standard" or split_map(model) is None:
-        return False
-    return options.formulation == "split" or SPLIT_MU[0] <= model.mu <= SPLIT_MU[1]
-
-
 @dataclass(frozen=True)
 class PathSettings:
     """What every worker's solver needs to know, shared by the whole sweep (picklable for dask).
@@ -218,12 +213,10 @@ class ObjectiveSolver:
             tol = given if given is not None else (self._ipm_tolerance or ipm_tolerance(self.settings.error))
             if name == "ipm-tight":
                 tol = max(tol / TIGHT_FACTOR, IPM_TOLERANCE_RANGE[0])
-            # the ipm path skips Clarabel's iterative refinement on frictionless LPs and on 2D friction in the split
-            # variables (20-30% faster per solve; its wider intervals are certified again with the proven maxima;
-            # the 1246-contact frame at mu = 0.3: 3743 solves either way, all certified, 71 against 105 ms CPU per
-            # solve), the tight path keeps it
-            refine = (self.settings.refine or name == "ipm-tight" or self.model.has_cones
-                      or (self.model.G.shape[0] > 0 and not _split_solved(self.model, user)))
+            # the ipm path skips Clarabel's iterative refinement on frictionless LPs (20% faster per solve;
+            # its wider intervals are certified again with the proven maxima), the tight path keeps it
+            refine = (self.settings.refine or name == "ipm-tight" or (self.model.has_cones and CONE_REFINEMENT)
+                      or self.model.G.shape[0] > 0)
             options = SolverOptions(tolerance=tol, refinement=refine, formulation=user.formulation, **limits)
             backend = "clarabel"
         elif name == "admm":
