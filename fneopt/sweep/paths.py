@@ -40,6 +40,7 @@ import numpy as np
 from fneopt.errors import FneoptError, ModelError, SolverError
 from fneopt.model import ForceModel, Residuals
 from fneopt.solve import SolverOptions, Status, get_backend
+from fneopt.solve.clarabel_backend import SPLIT_MU, split_map
 from fneopt.solve.scaled import open_session
 from fneopt.solve.verified import infeasible_error
 from fneopt.sweep.repair import Certifier
@@ -149,6 +150,14 @@ def ipm_tolerance(error_scaled: float) -> float:
     return float(np.clip(error_scaled / IPM_TOLERANCE_FACTOR, lo, hi))
 
 
+def _split_solved(model: ForceModel, options: SolverOptions) -> bool:
+    """Whether Clarabel solves ``model`` in the split variables ``p, q >= 0`` of 2D friction (its LP has no rows
+    but the balance: :func:`fneopt.solve.clarabel_backend.split_map`)."""
+    if options.formulation == "standard" or split_map(model) is None:
+        return False
+    return options.formulation == "split" or SPLIT_MU[0] <= model.mu <= SPLIT_MU[1]
+
+
 @dataclass(frozen=True)
 class PathSettings:
     """What every worker's solver needs to know, shared by the whole sweep (picklable for dask).
@@ -213,10 +222,12 @@ class ObjectiveSolver:
             tol = given if given is not None else (self._ipm_tolerance or ipm_tolerance(self.settings.error))
             if name == "ipm-tight":
                 tol = max(tol / TIGHT_FACTOR, IPM_TOLERANCE_RANGE[0])
-            # the ipm path skips Clarabel's iterative refinement on frictionless LPs (20% faster per solve;
-            # its wider intervals are certified again with the proven maxima), the tight path keeps it
+            # the ipm path skips Clarabel's iterative refinement on frictionless LPs and on 2D friction in the split
+            # variables (20-30% faster per solve; its wider intervals are certified again with the proven maxima;
+            # the 1246-contact frame at mu = 0.3: 3743 solves either way, all certified, 71 against 105 ms CPU per
+            # solve), the tight path keeps it
             refine = (self.settings.refine or name == "ipm-tight" or (self.model.has_cones and CONE_REFINEMENT)
-                      or self.model.G.shape[0] > 0)
+                      or (self.model.G.shape[0] > 0 and not _split_solved(self.model, user)))
             options = SolverOptions(tolerance=tol, refinement=refine, formulation=user.formulation, **limits)
             backend = "clarabel"
         elif name == "admm":
