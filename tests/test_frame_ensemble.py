@@ -66,6 +66,18 @@ def test_center_of_the_inferred_frame_with_balanced_loads(frame, capsys):
     assert code == 0 and doc["radius"] > 0 and doc["wall_loads"]["exact"] is True
 
 
+def test_center_of_the_inferred_frames_soft_ensemble(frame, capsys):
+    """Soft balance leaves only the four wall rows as equalities: the hull has every force variable but four
+    dimensions, and its centre (a Clarabel LP at this size; HiGHS's simplex stalled on the implicit-equality
+    search) lies within the soft model."""
+    _, _, balanced = frame
+    code, doc = _json(capsys, ["center", str(balanced), "--mu", MU, "--wall-load", "measured", "--max-imbalance", "10%"])
+    assert code == 0, doc
+    m = load_network(balanced).n_contacts
+    assert doc["dimension"] == 2 * m - 4 and doc["n_implicit_equalities"] == 0
+    assert doc["radius"] > 0 and doc["max_residual"] <= 1e-9 and doc["backend"] == "clarabel"
+
+
 def _gravity(path):
     """The frame stood up: gravity along -y, density 1, thickness 1 in its pixel units (each disk's weight about
     2% of <|fn|>), with the soft ensemble's allowance (its disks were not stable under gravity: it lay on a table)."""
