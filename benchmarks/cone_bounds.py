@@ -128,7 +128,8 @@ def main() -> None:
         d = result.as_dict()
         print(f"sweep --components {args.components} --workers {args.workers}: {result.status}, worst "
               f"{d['worst_width_over_f']:.2e} <f>, {result.total_solves} solves {d['n_solves_by_path']}, "
-              f"{result.mins_proven} minima proven, {seconds:.1f} s ({seconds / max(result.total_solves, 1):.3f} s "
+              f"{result.mins_proven} minima proven ({result.mins_skipped} skipped from the queue), "
+              f"{seconds:.1f} s ({seconds / max(result.total_solves, 1):.3f} s "
               f"per solve per worker-share); old path estimated {seconds * old / new:.0f} s", flush=True)
     print("load at end:", load(), flush=True)
 
