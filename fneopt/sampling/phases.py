@@ -4,11 +4,15 @@ Multiphase Monte Carlo sampling (MMCS; Chalkis, Fisikopoulos, Tsigaridas, Zafeir
 as in volesti and dingo) does not round before sampling: it samples in phases, and the draws of
 each phase give the next phase's linear map. Here a phase is a batch of billiard trajectories
 (:class:`~fneopt.sampling.billiard.BilliardWalk`) of every chain from where the previous phase
-stopped. The first phase walks in the coordinates of the barrier's Dikin ellipsoid at the start
-point (``T = chol(H^-1)``, ``H = sum_i g_i g_i^T / s_i^2`` plus the cone terms: one Hessian,
-``rows x dim^2`` flops, no Newton steps), which already sees the thin directions of a
-near-isostatic packing (Coulomb slabs ~mu fn wide) that a few unrounded trajectories cannot
-resolve. After a phase:
+stopped. The first phase starts at the analytic centre (damped Newton from the Chebyshev centre)
+and walks in the coordinates of the barrier's Dikin ellipsoid there (``T = chol(H^-1)``,
+``H = sum_i g_i g_i^T / s_i^2`` plus the cone terms, ``rows x dim^2`` flops per Newton step),
+which already sees the thin directions of a near-isostatic packing (Coulomb slabs ~mu fn wide)
+that a few unrounded trajectories cannot resolve. The analytic centre matters: the Chebyshev
+centre maximises the smallest distance to a constraint, so many constraints sit at that distance
+(on a 3D packing at mu = 1e-3, half the contacts within 0.9% of their cone's radius, against 57%
+at the analytic centre), and the Dikin ellipsoid there is squeezed along all of them (the same
+first phase: min ESS 6 against 851 from 2824 trajectories). After a phase:
 
 - the covariance ``S`` of its pooled draws (the second half of each chain), in the phase's own
   coordinates ``z``, is shrunk towards its mean variance, ``(1 - a) S + a (tr S / dim) I`` with
@@ -42,7 +46,14 @@ from scipy.linalg import solve_triangular
 from fneopt.polytope import ReducedPolytope
 from fneopt.sampling.billiard import BilliardState, BilliardWalk
 from fneopt.sampling.diagnostics import ess_bulk
-from fneopt.sampling.rounding import CONDITION_TARGET, NOISE_FACTOR, _barrier, noise_condition
+from fneopt.sampling.rounding import (
+    CONDITION_TARGET,
+    NOISE_FACTOR,
+    _barrier,
+    _barrier_value,
+    analytic_center,
+    noise_condition,
+)
 
 #: largest number of phases (the first one unrounded)
 MAX_PHASES = 6
@@ -113,7 +124,7 @@ class Adapted:
 def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: float, rng: np.random.Generator, *,
                          threads: int | None = None, max_phases: int = MAX_PHASES,
                          deadline: float | None = None, ess: float | None = None,
-                         max_trajectories: int | None = None) -> Adapted:
+                         max_trajectories: int | None = None, recentre: bool = True) -> Adapted:
     """Billiard phases from ``w_start`` (chains, dim) until the walk is frozen (module docstring).
 
     Parameters
@@ -139,9 +150,15 @@ def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: flo
     max_trajectories
         No new phase starts once the phases have used this many trajectories per chain (a run of a
         fixed number of draws adapts for about as long as it samples).
+    recentre
+        Start every chain at the analytic centre (found from ``w_start[0]``) instead of ``w_start``
+        (the default: the caller's start is the Chebyshev centre); False keeps the caller's start
+        points, and the first map is then the Dikin ellipsoid at the first of them.
     """
     k = poly.dim
     w = np.asarray(w_start, dtype=float)
+    if recentre:
+        w = np.repeat(analytic_start(poly, w[0])[None, :], w.shape[0], axis=0)
     T = dikin_transform(poly, w[0])
     length = FIRST_LENGTH_RADII * np.sqrt(k)
     if T is None:
@@ -201,6 +218,23 @@ def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: flo
         z = np.linalg.solve(T, (flat - flat.mean(axis=0)).T)
         length = 2.0 * float(np.sqrt((z * z).sum(axis=0)).max())
         n *= 2
+
+
+#: damped Newton for the analytic centre: largest number of steps and the Newton decrement to stop at
+#: (the Dikin map needs the centre only roughly: a decrement of 1e-6 is well inside its basin)
+CENTRE_NEWTON_STEPS = 50
+CENTRE_DECREMENT = 1e-6
+
+
+def analytic_start(poly: ReducedPolytope, w: np.ndarray) -> np.ndarray:
+    """The analytic centre of the set (minimiser of its logarithmic barrier) by damped Newton from the
+    interior point ``w``; ``w`` itself where Newton cannot start or leaves no finite barrier."""
+    try:
+        centre, _ = analytic_center(poly, np.asarray(w, dtype=float), max_iter=CENTRE_NEWTON_STEPS,
+                                    tol=CENTRE_DECREMENT)
+    except (ValueError, np.linalg.LinAlgError):
+        return np.asarray(w, dtype=float)
+    return centre if np.isfinite(_barrier_value(poly, centre)) else np.asarray(w, dtype=float)
 
 
 def dikin_transform(poly: ReducedPolytope, w: np.ndarray) -> np.ndarray | None:

@@ -146,6 +146,21 @@ def covariance_rounding(poly: ReducedPolytope, state: WalkState, rng: np.random.
     return Rounding(T, done, cond_w, cond_z, steps), state
 
 
+def _barrier_value(poly: ReducedPolytope, w: np.ndarray) -> float:
+    """The value of :func:`_barrier` alone (``inf`` outside)."""
+    s = poly.h - poly.G @ w
+    if np.any(s <= 0):
+        return float("inf")
+    value = -float(np.sum(np.log(s)))
+    if len(poly.cones):
+        xn = poly.xn0 + poly.Bn @ w
+        q = poly.mu ** 2 * xn * xn - np.sum((poly.xt0 + poly.Bt @ w) ** 2, axis=1)
+        if np.any(q <= 0) or np.any(xn <= 0):
+            return float("inf")
+        value -= float(np.sum(np.log(q)))
+    return value
+
+
 def _barrier(poly: ReducedPolytope, w: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """Value, gradient and Hessian of ``-sum log s_i - sum_k log(mu^2 x_n^2 - |x_t|^2)`` at ``w``."""
     s = poly.h - poly.G @ w
@@ -168,21 +183,24 @@ def _barrier(poly: ReducedPolytope, w: np.ndarray) -> tuple[float, np.ndarray, n
         gy = -2.0 * My / q[:, None]                                        # (K, 3)
         grad = grad + np.einsum("ka,kad->d", gy, J)
         Mdiag = np.array([mu2, -1.0, -1.0])
-        JM = J * Mdiag[None, :, None]
-        hess = hess - 2.0 * np.einsum("kad,kae,k->de", JM, J, 1.0 / q)
+        # sum_k J_k^T M J_k / q_k as one matrix product (an einsum over three operands does not use BLAS:
+        # 32 s against ~1 s at 1418 cones and 1413 dimensions)
+        JM = (J * (Mdiag[None, :, None] / q[:, None, None])).reshape(-1, J.shape[2])
+        hess = hess - 2.0 * (JM.T @ J.reshape(-1, J.shape[2]))
         v = np.einsum("ka,kad->kd", My, J) / q[:, None]                    # (K, dim)
         hess = hess + 4.0 * v.T @ v
     return value, grad, hess
 
 
 def damped_newton(barrier: Callable[[np.ndarray], tuple[float, np.ndarray, Any]], w_start: np.ndarray,
-                  newton_step: Callable[[Any, np.ndarray], np.ndarray], max_iter: int, tol: float
-                  ) -> tuple[np.ndarray, Any]:
+                  newton_step: Callable[[Any, np.ndarray], np.ndarray], max_iter: int, tol: float,
+                  value: Callable[[np.ndarray], float] | None = None) -> tuple[np.ndarray, Any]:
     """Minimise a barrier by damped Newton (backtracking to a quarter of the predicted decrease).
 
     ``barrier(w)`` returns value, gradient and Hessian (value ``inf`` outside); ``newton_step(hess, grad)``
-    solves ``hess step = -grad``. Stops when the Newton decrement is below ``tol``. Returns the
-    minimiser and the Hessian there.
+    solves ``hess step = -grad``; ``value(w)``, if given, the barrier's value alone, for the
+    backtracking trials (a dense Hessian costs rows x dim^2). Stops when the Newton decrement is
+    below ``tol``. Returns the minimiser and the Hessian there.
 
     Raises
     ------
@@ -190,8 +208,9 @@ def damped_newton(barrier: Callable[[np.ndarray], tuple[float, np.ndarray, Any]]
         ``w_start`` is not strictly inside.
     """
     w = np.asarray(w_start, dtype=float).copy()
-    value, grad, hess = barrier(w)
-    if not np.isfinite(value):
+    value_at = value if value is not None else (lambda x: barrier(x)[0])
+    current, grad, hess = barrier(w)
+    if not np.isfinite(current):
         raise ValueError("the analytic-centre start is not strictly inside")
     for _ in range(max_iter):
         step = newton_step(hess, grad)
@@ -200,14 +219,14 @@ def damped_newton(barrier: Callable[[np.ndarray], tuple[float, np.ndarray, Any]]
             break
         a = 1.0
         while a > 1e-12:
-            trial = barrier(w + a * step)
-            if trial[0] <= value - 0.25 * a * decrement:
+            trial_value = value_at(w + a * step)
+            if trial_value <= current - 0.25 * a * decrement:
                 break
             a *= 0.5
         else:
             break
         w = w + a * step
-        value, grad, hess = trial
+        current, grad, hess = barrier(w)
     return w, hess
 
 
@@ -221,7 +240,8 @@ def analytic_center(poly: ReducedPolytope, w_start: np.ndarray, max_iter: int = 
         reg = 1e-14 * max(float(np.trace(hess)) / max(len(grad), 1), 1e-300)
         return -np.linalg.solve(hess + reg * np.eye(len(grad)), grad)
 
-    return damped_newton(lambda w: _barrier(poly, w), w_start, newton_step, max_iter, tol)
+    return damped_newton(lambda w: _barrier(poly, w), w_start, newton_step, max_iter, tol,
+                         value=lambda w: _barrier_value(poly, w))
 
 
 def dikin_rounding(poly: ReducedPolytope, w_start: np.ndarray) -> Rounding:

@@ -532,12 +532,13 @@ def sample(
         adapt_deadline = None
         if time_limit is not None:
             adapt_deadline = t0 + ADAPT_TIME_FRACTION * float(time_limit)
+        # chains start at the analytic centre unless the caller gave start points
         adapted = round_while_sampling(poly, w_start, radius, rng, threads=threads, deadline=adapt_deadline, ess=ess,
-                                       max_trajectories=None if ess is not None else planned)
+                                       max_trajectories=None if ess is not None else planned, recentre=start is None)
         rnd = Rounding(adapted.walker.T, len(adapted.phases), adapted.condition_w, adapted.phases[-1].condition_z,
                        sum(p.trajectories for p in adapted.phases))
         choice.update(chosen="while sampling", reason="billiard phases, each rounding the set from the one before",
-                      **adapted.as_dict())
+                      start="analytic centre" if start is None else "the given start points", **adapted.as_dict())
     else:
         if rounding == "auto":
             pays, costs = rounding_pays(poly, chains * (planned + burn_in))
