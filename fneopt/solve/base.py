@@ -46,6 +46,9 @@ class SolverOptions:
         in ``fn, ft`` with the Coulomb rows; ``auto`` is ``split`` for 2D friction with 1e-4 <= mu <= 100. Points and
         multipliers come back in ``fn, ft`` either way. Measured here on a LAMMPS 2D packing
         (N = 1000, mu = 0.3, 1408 contacts): 0.088 s against 0.136 s per LP, same maxima to 1e-6.
+    regularization
+        Clarabel only: its static KKT regularisation for the first solve of each objective (``None``: the
+        backend's choice, :data:`fneopt.solve.clarabel_backend.RETRY_REGULARIZATION` on the retry).
     lp_method
         HiGHS only: ``simplex`` (re-solves hot-started from the last basis) or ``ipm`` (every
         solve cold, interior point followed by crossover to an optimal vertex and basis, so
@@ -61,6 +64,7 @@ class SolverOptions:
     simplex: str = "auto"
     lp_method: str = "simplex"
     formulation: str = "auto"
+    regularization: float | None = None
 
     def __post_init__(self) -> None:
         if self.tolerance is not None and not (np.isfinite(self.tolerance) and self.tolerance > 0):

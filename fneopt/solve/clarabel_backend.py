@@ -102,7 +102,8 @@ RETRY_REGULARIZATION = 1e-7
 #: static KKT regularisation of cone programs from the first solve: at Clarabel's default (1e-8) the 3D LAMMPS
 #: packing (500 spheres, mu = 0.5) ended AlmostSolved at tolerance 2e-10 on 5 of 6 objectives and every one was
 #: solved again by the retry (1.7-2.0 s per objective); at 1e-7 from the start, Solved in one solve with the same
-#: certified widths (1.1-1.2 s, same run, loaded machine: benchmarks/cone_bounds.py)
+#: certified widths (1.1-1.2 s, same run, loaded machine: benchmarks/cone_bounds.py). Passed by the bounds sweep
+#: (``SolverOptions.regularization``, fneopt.sweep.paths.CONE_REGULARIZATION_FROM_MU) where it was measured to certify
 CONE_REGULARIZATION = RETRY_REGULARIZATION
 #: leave out the cone axes' rows ``fn >= 0`` (implied by the cones: :func:`conic_form`); 944 of 6359 rows on that
 #: packing
@@ -155,12 +156,13 @@ class ClarabelSession(Session):
             # 500-sphere LAMMPS packing (0.85 s against 1.14 s per solve idle, 3.1 s against 6.2 s loaded)
             settings.direct_solve_method = "faer"
             settings.max_threads = 1
-            settings.static_regularization_constant = CONE_REGULARIZATION
+        if self.options.regularization is not None:  # the bounds sweep sets CONE_REGULARIZATION where it certifies
+            settings.static_regularization_constant = float(self.options.regularization)
         if not self.options.refinement and not robust:
             settings.iterative_refinement_enable = False
-        if robust:  # cones start at CONE_REGULARIZATION: their retry goes 10x beyond it
-            cones = getattr(self.model, "has_cones", False)
-            settings.static_regularization_constant = max(RETRY_REGULARIZATION, 10 * CONE_REGULARIZATION if cones else 0)
+        if robust:  # a first solve at a raised regularisation: the retry goes 10x beyond it
+            first = self.options.regularization or 0.0
+            settings.static_regularization_constant = max(RETRY_REGULARIZATION, 10 * first)
         return settings
 
     def _solve(self, q: np.ndarray, robust: bool):

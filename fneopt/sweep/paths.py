@@ -39,7 +39,7 @@ import numpy as np
 
 from fneopt.errors import FneoptError, ModelError, SolverError
 from fneopt.model import ForceModel, Residuals
-from fneopt.solve import SolverOptions, Status, get_backend
+from fneopt.solve import SolverOptions, Status, clarabel_backend, get_backend
 from fneopt.solve.clarabel_backend import SPLIT_MU, split_map
 from fneopt.solve.scaled import open_session
 from fneopt.solve.verified import infeasible_error
@@ -51,10 +51,16 @@ IPM_TOLERANCE_FACTOR = 5000.0
 IPM_TOLERANCE_RANGE = (1e-12, 1e-5)
 #: the ``ipm-tight`` path's tolerance is the first one divided by this
 TIGHT_FACTOR = 100.0
-#: Clarabel's iterative refinement on the ``ipm`` path of cone programs (the tight path keeps it). Off: the 3D
+#: Clarabel's iterative refinement on the ``ipm`` path of cone programs (the tight path keeps it). Off, the 3D
 #: LAMMPS 500-sphere packing at mu = 0.5 took the same iterations to the same certified widths (3.4e-7 against
-#: 3.3e-7 <f> on 8 objectives) in 2.2-2.4 s per objective against 3.1-3.9 s (same run, load ~11 on 2 cores)
-CONE_REFINEMENT = False
+#: 3.3e-7 <f> on 8 objectives) in 2.2-2.4 s per objective against 3.1-3.9 s (same run, load ~11 on 2 cores); kept
+#: on until it is measured on the study's packings (one of them, d3 mu = 0.001, lost its certificate to the
+#: regularisation below, refined or not)
+CONE_REFINEMENT = True
+#: cone programs take fneopt.solve.clarabel_backend.CONE_REGULARIZATION (1e-7) from friction mu >= this: below, they are
+#: solved in ft / mu (fneopt.solve.scaled) and the study's d3 mu = 0.001 seed 1 packing came out uncertified with it
+#: (32 bounds, worst 8.8e-6 <f>; certified at Clarabel's default 1e-8). Certified with it: mu = 0.3, 0.5, 1
+CONE_REGULARIZATION_FROM_MU = 0.3
 #: a too-wide ``ipm`` answer scales the tolerance by this times error / width (the width is noisy in it)
 RETUNE_MARGIN = 0.3
 #: OSQP's eps on the ``admm`` path unless ``SolverOptions.tolerance`` says otherwise
@@ -228,7 +234,11 @@ class ObjectiveSolver:
             # solve), the tight path keeps it
             refine = (self.settings.refine or name == "ipm-tight" or (self.model.has_cones and CONE_REFINEMENT)
                       or (self.model.G.shape[0] > 0 and not _split_solved(self.model, user)))
-            options = SolverOptions(tolerance=tol, refinement=refine, formulation=user.formulation, **limits)
+            # cones at mu >= CONE_REGULARIZATION_FROM_MU: one solve at Clarabel's raised regularisation, not two
+            reg = (clarabel_backend.CONE_REGULARIZATION
+                   if self.model.has_cones and self.model.mu >= CONE_REGULARIZATION_FROM_MU else None)
+            options = SolverOptions(tolerance=tol, refinement=refine, formulation=user.formulation, regularization=reg,
+                                    **limits)
             backend = "clarabel"
         elif name == "admm":
             options = SolverOptions(tolerance=given if given is not None else ADMM_TOLERANCE,
