@@ -185,3 +185,30 @@ def test_a_time_limit_spent_in_the_phases_adds_no_round():
     assert len(phases) == 1 and res.rounding_choice["stop"] == "time"
     assert res.steps == phases[0]["trajectories"]
     assert res.w.shape[0] == res.n_chains * phases[0]["trajectories"]
+
+
+def test_the_phases_start_at_the_analytic_centre():
+    """The first phase's Dikin map is taken where the barrier is smallest: its gradient vanishes there and
+    the cones are far wider open than at the Chebyshev centre (which sits at the inradius from many)."""
+    from fneopt.center import chebyshev_center
+    from fneopt.sampling.phases import analytic_start, friction_coordinates
+    from fneopt.sampling.rounding import _barrier
+
+    model = build_model(jammed(40, 3, pressure=1e-2, seed=3), mu=1e-3)
+    poly = reduce(model)
+    w_cheb = chebyshev_center(model, reduced=poly).w
+    poly, M = friction_coordinates(poly)
+    w_cheb = np.linalg.solve(M, w_cheb)
+    w_ac = analytic_start(poly, w_cheb)
+    _, grad, hess = _barrier(poly, w_ac)
+    assert float(grad @ np.linalg.solve(hess, grad)) < 1e-6            # Newton decrement at the centre
+
+    def margins(w):
+        xn = poly.xn0 + poly.Bn @ w
+        return (poly.mu * xn - np.linalg.norm(poly.xt0 + poly.Bt @ w, axis=1)) / (poly.mu * xn)
+
+    assert np.median(margins(w_ac)) > 5 * np.median(margins(w_cheb))
+    res = _quiet(model, seed=2, ess=50)
+    assert res.rounding_choice["start"] == "analytic centre"
+    given = _quiet(model, seed=2, ess=50, start=res.x[:4])
+    assert given.rounding_choice["start"] == "the given start points"

@@ -153,13 +153,15 @@ def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: flo
     recentre
         Start every chain at the analytic centre (found from ``w_start[0]``) instead of ``w_start``
         (the default: the caller's start is the Chebyshev centre); False keeps the caller's start
-        points, and the first map is then the Dikin ellipsoid at the first of them.
+        points. The first map is the Dikin ellipsoid at the analytic centre either way (at a
+        start point near the boundary it would be squeezed along every constraint close by).
     """
     k = poly.dim
     w = np.asarray(w_start, dtype=float)
+    centre = analytic_start(poly, w[0])
     if recentre:
-        w = np.repeat(analytic_start(poly, w[0])[None, :], w.shape[0], axis=0)
-    T = dikin_transform(poly, w[0])
+        w = np.repeat(centre[None, :], w.shape[0], axis=0)
+    T = dikin_transform(poly, centre)
     length = FIRST_LENGTH_RADII * np.sqrt(k)
     if T is None:
         T = np.eye(k)
