@@ -59,7 +59,8 @@ TIGHT_FACTOR = 100.0
 CONE_REFINEMENT = True
 #: cone programs take fneopt.solve.clarabel_backend.CONE_REGULARIZATION (1e-7) from friction mu >= this: below, they are
 #: solved in ft / mu (fneopt.solve.scaled) and the study's d3 mu = 0.001 seed 1 packing came out uncertified with it
-#: (32 bounds, worst 8.8e-6 <f>; certified at Clarabel's default 1e-8). Certified with it: mu = 0.3, 0.5, 1
+#: (32 bounds, worst 8.8e-6 <f>; at Clarabel's default 24 bounds, 5.7e-6: not the only cause). Certified with it:
+#: mu = 0.3, 0.5, 1
 CONE_REGULARIZATION_FROM_MU = 0.3
 #: a too-wide ``ipm`` answer scales the tolerance by this times error / width (the width is noisy in it)
 RETUNE_MARGIN = 0.3
