@@ -105,9 +105,10 @@ RETRY_REGULARIZATION = 1e-7
 #: certified widths (1.1-1.2 s, same run, loaded machine: benchmarks/cone_bounds.py). Passed by the bounds sweep
 #: (``SolverOptions.regularization``, fneopt.sweep.paths.CONE_REGULARIZATION_FROM_MU) where it was measured to certify
 CONE_REGULARIZATION = RETRY_REGULARIZATION
-#: leave out the cone axes' rows ``fn >= 0`` (implied by the cones: :func:`conic_form`); 944 of 6359 rows on that
-#: packing
-DROP_IMPLIED = True
+#: leave out the cone axes' rows ``fn >= 0`` (implied by the cones: :func:`conic_form`; 944 of 6359 rows on that
+#: packing). Off: without them the yield SOCP of the simple-cubic lattice at mu = 0.4 ended 1.03e-8 from its exact
+#: tau_m = mu (6.6e-9 with them), and the study's 3D mu = 1e-3 bounds were no better for it
+DROP_IMPLIED = False
 #: statuses that trigger the retry
 _RETRY = (Status.NUMERICAL_ERROR, Status.INACCURATE)
 
