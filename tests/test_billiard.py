@@ -199,8 +199,9 @@ def test_the_phases_start_at_the_analytic_centre():
     w_cheb = chebyshev_center(model, reduced=poly).w
     poly, M = friction_coordinates(poly)
     w_cheb = np.linalg.solve(M, w_cheb)
-    w_ac = analytic_start(poly, w_cheb)
+    w_ac, hess_ac = analytic_start(poly, w_cheb)
     _, grad, hess = _barrier(poly, w_ac)
+    assert np.allclose(hess_ac, hess, rtol=1e-12, atol=0)              # the Hessian handed on is the centre's
     assert float(grad @ np.linalg.solve(hess, grad)) < 1e-6            # Newton decrement at the centre
 
     def margins(w):

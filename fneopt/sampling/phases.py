@@ -29,8 +29,8 @@ number below :data:`~fneopt.sampling.rounding.CONDITION_TARGET` or within
 no longer raised the effective samples per second by :data:`RATE_GAIN`, when the draws asked for
 would take less time at the phase's rate than a further (twice as long) phase, after
 :data:`MAX_PHASES`, or when the next phase would end after the time allowed for adapting. The walk
-is then frozen: the last phase ran with the final map and length, so its draws come from the same Markov chain as every later draw
-and are kept (the chain's burn-in is every earlier phase); the draws of earlier phases, made
+is then frozen: the last phase ran with the final map and length, so its draws come from the same
+Markov chain as every later draw and are kept (the chain's burn-in is every earlier phase); the draws of earlier phases, made
 while the map changed, are discarded.
 """
 
@@ -158,10 +158,10 @@ def round_while_sampling(poly: ReducedPolytope, w_start: np.ndarray, radius: flo
     """
     k = poly.dim
     w = np.asarray(w_start, dtype=float)
-    centre = analytic_start(poly, w[0])
+    centre, hess = analytic_start(poly, w[0])
     if recentre:
         w = np.repeat(centre[None, :], w.shape[0], axis=0)
-    T = dikin_transform(poly, centre)
+    T = dikin_transform(poly, centre, hess)
     length = FIRST_LENGTH_RADII * np.sqrt(k)
     if T is None:
         T = np.eye(k)
@@ -228,25 +228,28 @@ CENTRE_NEWTON_STEPS = 50
 CENTRE_DECREMENT = 1e-6
 
 
-def analytic_start(poly: ReducedPolytope, w: np.ndarray) -> np.ndarray:
+def analytic_start(poly: ReducedPolytope, w: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     """The analytic centre of the set (minimiser of its logarithmic barrier) by damped Newton from the
-    interior point ``w``; ``w`` itself where Newton cannot start or leaves no finite barrier."""
+    interior point ``w``, and the barrier Hessian there; ``w`` itself (and None) where Newton cannot
+    start or leaves no finite barrier."""
+    w = np.asarray(w, dtype=float)
     try:
-        centre, _ = analytic_center(poly, np.asarray(w, dtype=float), max_iter=CENTRE_NEWTON_STEPS,
-                                    tol=CENTRE_DECREMENT)
+        centre, hess = analytic_center(poly, w, max_iter=CENTRE_NEWTON_STEPS, tol=CENTRE_DECREMENT)
     except (ValueError, np.linalg.LinAlgError):
-        return np.asarray(w, dtype=float)
-    return centre if np.isfinite(_barrier_value(poly, centre)) else np.asarray(w, dtype=float)
+        return w, None
+    return (centre, hess) if np.isfinite(_barrier_value(poly, centre)) else (w, None)
 
 
-def dikin_transform(poly: ReducedPolytope, w: np.ndarray) -> np.ndarray | None:
+def dikin_transform(poly: ReducedPolytope, w: np.ndarray, hess: np.ndarray | None = None) -> np.ndarray | None:
     """``T = L^-T`` with ``H = L L^T`` the barrier Hessian at the interior point ``w``: ``T T^T = H^-1``,
     so the unit ball in the new coordinates is the Dikin ellipsoid there, which lies inside the set.
     One triangular solve (forming ``H^-1`` and factoring it again squares the condition number).
+    ``hess``: that Hessian if already computed (the analytic centre's Newton ends with it).
     None where ``H`` is not positive definite to working precision."""
-    value, _, hess = _barrier(poly, np.asarray(w, dtype=float))
-    if not np.isfinite(value):
-        return None
+    if hess is None:
+        value, _, hess = _barrier(poly, np.asarray(w, dtype=float))
+        if not np.isfinite(value):
+            return None
     hess = 0.5 * (hess + hess.T)
     try:
         L = np.linalg.cholesky(hess)                  # H = L L^T, so H^-1 = L^-T L^-1

@@ -146,37 +146,42 @@ def covariance_rounding(poly: ReducedPolytope, state: WalkState, rng: np.random.
     return Rounding(T, done, cond_w, cond_z, steps), state
 
 
-def _barrier_value(poly: ReducedPolytope, w: np.ndarray) -> float:
-    """The value of :func:`_barrier` alone (``inf`` outside)."""
+def _margins(poly: ReducedPolytope, w: np.ndarray):
+    """Linear slacks ``s``, and for cones ``x_n``, ``x_t`` and ``q = mu^2 x_n^2 - |x_t|^2``, at ``w``; None outside."""
     s = poly.h - poly.G @ w
     if np.any(s <= 0):
+        return None
+    if not len(poly.cones):
+        return s, None, None, None
+    xn = poly.xn0 + poly.Bn @ w
+    xt = poly.xt0 + poly.Bt @ w
+    q = poly.mu ** 2 * xn * xn - np.sum(xt * xt, axis=1)
+    if np.any(q <= 0) or np.any(xn <= 0):
+        return None
+    return s, xn, xt, q
+
+
+def _barrier_value(poly: ReducedPolytope, w: np.ndarray) -> float:
+    """The value of :func:`_barrier` alone (``inf`` outside)."""
+    margins = _margins(poly, w)
+    if margins is None:
         return float("inf")
-    value = -float(np.sum(np.log(s)))
-    if len(poly.cones):
-        xn = poly.xn0 + poly.Bn @ w
-        q = poly.mu ** 2 * xn * xn - np.sum((poly.xt0 + poly.Bt @ w) ** 2, axis=1)
-        if np.any(q <= 0) or np.any(xn <= 0):
-            return float("inf")
-        value -= float(np.sum(np.log(q)))
-    return value
+    s, _, _, q = margins
+    return -float(np.sum(np.log(s))) - (float(np.sum(np.log(q))) if q is not None else 0.0)
 
 
 def _barrier(poly: ReducedPolytope, w: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """Value, gradient and Hessian of ``-sum log s_i - sum_k log(mu^2 x_n^2 - |x_t|^2)`` at ``w``."""
-    s = poly.h - poly.G @ w
-    if np.any(s <= 0):
+    margins = _margins(poly, w)
+    if margins is None:
         return float("inf"), np.empty(0), np.empty(0)
+    s, xn, xt, q = margins
     Gs = poly.G / s[:, None]
     value = -float(np.sum(np.log(s)))
     grad = Gs.sum(axis=0)
     hess = Gs.T @ Gs
-    if len(poly.cones):
+    if q is not None:
         mu2 = poly.mu ** 2
-        xn = poly.xn0 + poly.Bn @ w
-        xt = poly.xt0 + poly.Bt @ w
-        q = mu2 * xn * xn - np.sum(xt * xt, axis=1)
-        if np.any(q <= 0) or np.any(xn <= 0):
-            return float("inf"), np.empty(0), np.empty(0)
         J = np.concatenate([poly.Bn[:, None, :], poly.Bt], axis=1)        # (K, 3, dim)
         My = np.concatenate([(mu2 * xn)[:, None], -xt], axis=1)            # M y, M = diag(mu^2, -1, -1)
         value -= float(np.sum(np.log(q)))
